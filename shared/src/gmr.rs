@@ -1,0 +1,341 @@
+//! Gaussian Mixture Regression from the 6-D tip wrench to the 4-D corrective
+//! velocity `[v_x, v_y, ω_x, ω_y]` (paper §III).
+//!
+//! The mixture is fitted offline in f64 over the 10-D joint `(w, ẋ_c)` (eq. 2)
+//! and given here as [`JointGaussian`]s. [`Gmr::compile`] precomputes, per
+//! component `i`, everything the hot path needs:
+//!
+//! - `L_i⁻¹`, the inverse of the Cholesky factor of `Σ_w^i`, so the Mahalanobis
+//!   distance is `|L_i⁻¹ (w − μ_w^i)|²` (21 multiply-adds, no solve);
+//! - the log normaliser `ln α^i − ½ ln det(2π Σ_w^i)`;
+//! - the admittance `A^i = Σ_ẋw^i (Σ_w^i)⁻¹` (eq. 7).
+//!
+//! Evaluation is then ~60 multiply-adds and one `expf` per component. The
+//! responsibilities `h^i(w)` (eq. 6) are computed in the log domain and shifted by
+//! their maximum before exponentiation (log-sum-exp), so no input under- or
+//! overflows them; an input so absurd that every distance overflows f32 is an
+//! error, not a NaN.
+//!
+//! The output (eqs. 5, 8) is `Σ h^i(w) [μ_ẋ^i + A^i (w − μ_w^i)]`, evaluated in the
+//! centred form, which loses less to cancellation than `A^i w + b^i`.
+//!
+//! `libm::expf` is used for the exponentials (max relative error ~1e-7);
+//! `micromath`'s approximation (2.4e-3) would put ~1e-3 errors in `h^i`.
+#![allow(non_snake_case)] // A^i, L⁻¹: the paper's names read better.
+
+use crate::frames::{Tip, Wrench};
+use heapless::Vec;
+use nalgebra::{Matrix4x6, Matrix6, Matrix6x4, SMatrix, Vector4};
+use serde::{Deserialize, Serialize};
+
+/// Dimension of the wrench input.
+pub const WRENCH_DIM: usize = 6;
+/// Dimension of the corrective-velocity output `[v_x, v_y, ω_x, ω_y]`.
+pub const VELOCITY_DIM: usize = 4;
+/// Dimension of the joint `(w, ẋ_c)` the mixture is fitted over.
+pub const JOINT_DIM: usize = WRENCH_DIM + VELOCITY_DIM;
+/// Packed size of a 6×6 lower-triangular matrix.
+const TRI: usize = WRENCH_DIM * (WRENCH_DIM + 1) / 2;
+/// ln(2π).
+const LN_2PI: f64 = 1.837_877_066_409_345_5;
+
+/// The corrective velocity `[v_x, v_y, ω_x, ω_y]` in the tip frame (m/s, rad/s).
+pub type CorrectiveVelocity = [f32; VELOCITY_DIM];
+
+/// One component of the fitted joint mixture, in f64 as EM produces it.
+///
+/// The joint vector is `[F_x, F_y, F_z, M_x, M_y, M_z, v_x, v_y, ω_x, ω_y]`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct JointGaussian {
+    /// Mixing weight `α^i`; the weights of a model sum to 1.
+    pub weight: f64,
+    /// Mean `[μ_w; μ_ẋ]`.
+    pub mean: [f64; JOINT_DIM],
+    /// Full covariance, row-major, symmetric positive definite.
+    pub covariance: [[f64; JOINT_DIM]; JOINT_DIM],
+}
+
+/// Why a mixture cannot be compiled into an evaluator.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum CompileError {
+    /// No components, or more than the evaluator's capacity.
+    ComponentCount {
+        /// Components given.
+        given: usize,
+        /// The evaluator's capacity `N`.
+        capacity: usize,
+    },
+    /// A weight, mean or covariance entry is NaN or infinite.
+    NonFinite {
+        /// Index of the offending component.
+        component: usize,
+    },
+    /// A weight is not positive.
+    NonPositiveWeight {
+        /// Index of the offending component.
+        component: usize,
+    },
+    /// The weights do not sum to 1 (within 1e-6).
+    WeightsNotNormalised {
+        /// Their sum.
+        sum: f64,
+    },
+    /// The covariance is not symmetric (relative asymmetry above 1e-9).
+    NotSymmetric {
+        /// Index of the offending component.
+        component: usize,
+    },
+    /// `Σ_w` is not positive definite (its Cholesky factorisation failed).
+    NotPositiveDefinite {
+        /// Index of the offending component.
+        component: usize,
+    },
+}
+
+/// Why an evaluation produced no output.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum GmrError {
+    /// The input wrench has a NaN or infinite component.
+    NonFiniteInput,
+    /// The input is so far from every component that its distances overflow f32.
+    OutOfRange,
+}
+
+/// One compiled component: what the hot path needs, in f32.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Component {
+    mean_wrench: [f32; WRENCH_DIM],
+    mean_velocity: [f32; VELOCITY_DIM],
+    /// `L⁻¹`, lower triangle packed row by row.
+    whiten: [f32; TRI],
+    /// `ln α − ½ ln det(2π Σ_w)`.
+    log_norm: f32,
+    /// `A = Σ_ẋw Σ_w⁻¹`, row-major.
+    gain: [[f32; WRENCH_DIM]; VELOCITY_DIM],
+}
+
+impl Component {
+    /// `ln(α N(w | μ_w, Σ_w))`; NaN (from an overflowing distance) maps to −∞.
+    #[inline(always)]
+    fn log_weight(&self, w: &[f32; WRENCH_DIM]) -> f32 {
+        let mut d = [0.0f32; WRENCH_DIM];
+        for j in 0..WRENCH_DIM {
+            d[j] = w[j] - self.mean_wrench[j];
+        }
+        let mut q = 0.0f32;
+        let mut k = 0;
+        for r in 0..WRENCH_DIM {
+            let mut z = 0.0f32;
+            for dj in d.iter().take(r + 1) {
+                z += self.whiten[k] * dj;
+                k += 1;
+            }
+            q += z * z;
+        }
+        let l = self.log_norm - 0.5 * q;
+        if l.is_nan() { f32::NEG_INFINITY } else { l }
+    }
+
+    /// `μ_ẋ + A (w − μ_w)`: this component's linear damper (eq. 8).
+    #[inline(always)]
+    fn local_velocity(&self, w: &[f32; WRENCH_DIM]) -> CorrectiveVelocity {
+        let mut y = self.mean_velocity;
+        for j in 0..WRENCH_DIM {
+            let dj = w[j] - self.mean_wrench[j];
+            for (yr, row) in y.iter_mut().zip(&self.gain) {
+                *yr += row[j] * dj;
+            }
+        }
+        y
+    }
+
+    /// The admittance `A^i` (eq. 7), 4×6.
+    pub fn admittance(&self) -> Matrix4x6<f32> {
+        Matrix4x6::from_fn(|r, c| self.gain[r][c])
+    }
+
+    /// The preload velocity `μ_ẋ^i − A^i μ_w^i` of this damper (the summand of eq. 10).
+    pub fn preload(&self) -> Vector4<f32> {
+        Vector4::from(self.mean_velocity) - self.admittance() * nalgebra::Vector6::from(self.mean_wrench)
+    }
+
+    /// Mean of the wrench marginal, `μ_w^i`.
+    pub fn mean_wrench(&self) -> [f32; WRENCH_DIM] {
+        self.mean_wrench
+    }
+
+    /// Mean of the velocity marginal, `μ_ẋ^i`.
+    pub fn mean_velocity(&self) -> CorrectiveVelocity {
+        self.mean_velocity
+    }
+}
+
+/// The blended damper of eqs. (9)–(10) at one wrench: `ẋ_c = Ā w + μ̄` (eq. 11).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Blend {
+    /// `Ā(w) = Σ h^i(w) A^i`.
+    pub admittance: Matrix4x6<f32>,
+    /// `μ̄(w) = Σ h^i(w) (μ_ẋ^i − A^i μ_w^i)`.
+    pub preload: Vector4<f32>,
+}
+
+/// A compiled GMR evaluator with room for up to `N` components.
+///
+/// `N` is a capacity, not the model's size: one binary can load models with any
+/// number of components `K ≤ N` (the paper's `K = 15`; BIC may choose another).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Gmr<const N: usize> {
+    components: Vec<Component, N>,
+}
+
+impl<const N: usize> Gmr<N> {
+    /// Precomputes the evaluator from a fitted mixture (f64 throughout, rounded to
+    /// f32 at the end).
+    pub fn compile(mixture: &[JointGaussian]) -> Result<Self, CompileError> {
+        if mixture.is_empty() || mixture.len() > N {
+            return Err(CompileError::ComponentCount {
+                given: mixture.len(),
+                capacity: N,
+            });
+        }
+        let sum: f64 = mixture.iter().map(|g| g.weight).sum();
+        // A non-finite sum comes from a non-finite weight, reported per component below.
+        if sum.is_finite() && (sum - 1.0).abs() > 1e-6 {
+            return Err(CompileError::WeightsNotNormalised { sum });
+        }
+        let mut components = Vec::new();
+        for (i, g) in mixture.iter().enumerate() {
+            let c = compile_component(i, g, sum)?;
+            // Cannot fail: the length was checked against N above.
+            let _ = components.push(c);
+        }
+        Ok(Self { components })
+    }
+
+    /// Number of components `K`.
+    pub fn len(&self) -> usize {
+        self.components.len()
+    }
+
+    /// Always false: a compiled model has at least one component.
+    pub fn is_empty(&self) -> bool {
+        self.components.is_empty()
+    }
+
+    /// The compiled components, for inspection (`A^i`, preloads, means).
+    pub fn components(&self) -> &[Component] {
+        &self.components
+    }
+
+    /// Unnormalised responsibilities `exp(ln α^i N^i − max)` into `out`; returns their sum.
+    #[inline(always)]
+    fn unnormalised(&self, w: &[f32; WRENCH_DIM], out: &mut [f32; N]) -> Result<f32, GmrError> {
+        if !w.iter().all(|x| x.is_finite()) {
+            return Err(GmrError::NonFiniteInput);
+        }
+        let mut max = f32::NEG_INFINITY;
+        for (o, c) in out.iter_mut().zip(&self.components) {
+            *o = c.log_weight(w);
+            max = max.max(*o);
+        }
+        if !max.is_finite() {
+            return Err(GmrError::OutOfRange);
+        }
+        let mut sum = 0.0f32;
+        for o in out.iter_mut().take(self.components.len()) {
+            *o = libm::expf(*o - max);
+            sum += *o;
+        }
+        Ok(sum)
+    }
+
+    /// The corrective velocity `ẋ_c*` for a tip wrench (eq. 5).
+    pub fn evaluate(&self, wrench: &Wrench<Tip>) -> Result<CorrectiveVelocity, GmrError> {
+        let w = wrench.to_array();
+        let mut h = [0.0f32; N];
+        let sum = self.unnormalised(&w, &mut h)?;
+        let mut out = [0.0f32; VELOCITY_DIM];
+        for (hi, c) in h.iter().zip(&self.components) {
+            let y = c.local_velocity(&w);
+            for (o, yr) in out.iter_mut().zip(y) {
+                *o += hi * yr;
+            }
+        }
+        let inv = 1.0 / sum;
+        for o in out.iter_mut() {
+            *o *= inv;
+        }
+        // Unreachable for finite inputs and a compiled model; kept as the last guard
+        // between this function and a robot command.
+        if out.iter().all(|x| x.is_finite()) {
+            Ok(out)
+        } else {
+            Err(GmrError::OutOfRange)
+        }
+    }
+
+    /// The responsibilities `h^i(w)` (eq. 6), one per component, summing to 1.
+    pub fn responsibilities(&self, wrench: &Wrench<Tip>) -> Result<Vec<f32, N>, GmrError> {
+        let mut h = [0.0f32; N];
+        let sum = self.unnormalised(&wrench.to_array(), &mut h)?;
+        Ok(h[..self.len()].iter().map(|x| x / sum).collect())
+    }
+
+    /// The blended admittance `Ā(w)` and preload `μ̄(w)` (eqs. 9–10).
+    pub fn blend(&self, wrench: &Wrench<Tip>) -> Result<Blend, GmrError> {
+        let h = self.responsibilities(wrench)?;
+        let mut admittance = Matrix4x6::zeros();
+        let mut preload = Vector4::zeros();
+        for (hi, c) in h.iter().zip(&self.components) {
+            admittance += c.admittance() * *hi;
+            preload += c.preload() * *hi;
+        }
+        Ok(Blend { admittance, preload })
+    }
+}
+
+fn compile_component(i: usize, g: &JointGaussian, weight_sum: f64) -> Result<Component, CompileError> {
+    let finite = g.weight.is_finite()
+        && g.mean.iter().all(|x| x.is_finite())
+        && g.covariance.iter().flatten().all(|x| x.is_finite());
+    if !finite {
+        return Err(CompileError::NonFinite { component: i });
+    }
+    if g.weight <= 0.0 {
+        return Err(CompileError::NonPositiveWeight { component: i });
+    }
+    let cov = SMatrix::<f64, JOINT_DIM, JOINT_DIM>::from_fn(|r, c| g.covariance[r][c]);
+    let scale = cov.amax();
+    if (cov - cov.transpose()).amax() > 1e-9 * scale {
+        return Err(CompileError::NotSymmetric { component: i });
+    }
+    let sigma_w: Matrix6<f64> = cov.fixed_view::<WRENCH_DIM, WRENCH_DIM>(0, 0).into_owned();
+    let sigma_wv: Matrix6x4<f64> = cov.fixed_view::<WRENCH_DIM, VELOCITY_DIM>(0, WRENCH_DIM).into_owned();
+    let chol = sigma_w
+        .cholesky()
+        .ok_or(CompileError::NotPositiveDefinite { component: i })?;
+    let l = chol.l();
+    let l_inv = l
+        .solve_lower_triangular(&Matrix6::identity())
+        .ok_or(CompileError::NotPositiveDefinite { component: i })?;
+    let log_det: f64 = 2.0 * (0..WRENCH_DIM).map(|j| libm::log(l[(j, j)])).sum::<f64>();
+    let log_norm = libm::log(g.weight / weight_sum) - 0.5 * (WRENCH_DIM as f64 * LN_2PI + log_det);
+    // A = Σ_ẋw Σ_w⁻¹ = (Σ_w⁻¹ Σ_wẋ)ᵀ, by two triangular solves.
+    let gain = chol.solve(&sigma_wv).transpose();
+
+    let mut whiten = [0.0f32; TRI];
+    let mut k = 0;
+    for r in 0..WRENCH_DIM {
+        for c in 0..=r {
+            whiten[k] = l_inv[(r, c)] as f32;
+            k += 1;
+        }
+    }
+    Ok(Component {
+        mean_wrench: core::array::from_fn(|j| g.mean[j] as f32),
+        mean_velocity: core::array::from_fn(|j| g.mean[WRENCH_DIM + j] as f32),
+        whiten,
+        log_norm: log_norm as f32,
+        gain: core::array::from_fn(|r| core::array::from_fn(|c| gain[(r, c)] as f32)),
+    })
+}

@@ -1,0 +1,4 @@
+//! The cell PC's library behind `pegctl`: model files, reports, and (as later
+//! issues land) recording, learning, the robot link and the insertion controller.
+
+pub mod model;

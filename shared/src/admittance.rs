@@ -118,9 +118,14 @@ impl<const N: usize> AdmittanceLaw<N> {
             return Err(ConfigError::FeedLaw);
         }
         let l = limits;
-        if ![l.linear_speed, l.angular_speed, l.linear_accel, l.angular_accel]
-            .into_iter()
-            .all(positive)
+        if ![
+            l.linear_speed,
+            l.angular_speed,
+            l.linear_accel,
+            l.angular_accel,
+        ]
+        .into_iter()
+        .all(positive)
         {
             return Err(ConfigError::Limits);
         }

@@ -156,7 +156,8 @@ impl Component {
 
     /// The preload velocity `μ_ẋ^i − A^i μ_w^i` of this damper (the summand of eq. 10).
     pub fn preload(&self) -> Vector4<f32> {
-        Vector4::from(self.mean_velocity) - self.admittance() * nalgebra::Vector6::from(self.mean_wrench)
+        Vector4::from(self.mean_velocity)
+            - self.admittance() * nalgebra::Vector6::from(self.mean_wrench)
     }
 
     /// Mean of the wrench marginal, `μ_w^i`.
@@ -290,11 +291,18 @@ impl<const N: usize> Gmr<N> {
             admittance += c.admittance() * *hi;
             preload += c.preload() * *hi;
         }
-        Ok(Blend { admittance, preload })
+        Ok(Blend {
+            admittance,
+            preload,
+        })
     }
 }
 
-fn compile_component(i: usize, g: &JointGaussian, weight_sum: f64) -> Result<Component, CompileError> {
+fn compile_component(
+    i: usize,
+    g: &JointGaussian,
+    weight_sum: f64,
+) -> Result<Component, CompileError> {
     let finite = g.weight.is_finite()
         && g.mean.iter().all(|x| x.is_finite())
         && g.covariance.iter().flatten().all(|x| x.is_finite());
@@ -310,7 +318,9 @@ fn compile_component(i: usize, g: &JointGaussian, weight_sum: f64) -> Result<Com
         return Err(CompileError::NotSymmetric { component: i });
     }
     let sigma_w: Matrix6<f64> = cov.fixed_view::<WRENCH_DIM, WRENCH_DIM>(0, 0).into_owned();
-    let sigma_wv: Matrix6x4<f64> = cov.fixed_view::<WRENCH_DIM, VELOCITY_DIM>(0, WRENCH_DIM).into_owned();
+    let sigma_wv: Matrix6x4<f64> = cov
+        .fixed_view::<WRENCH_DIM, VELOCITY_DIM>(0, WRENCH_DIM)
+        .into_owned();
     let chol = sigma_w
         .cholesky()
         .ok_or(CompileError::NotPositiveDefinite { component: i })?;
@@ -338,4 +348,41 @@ fn compile_component(i: usize, g: &JointGaussian, weight_sum: f64) -> Result<Com
         log_norm: log_norm as f32,
         gain: core::array::from_fn(|r| core::array::from_fn(|c| gain[(r, c)] as f32)),
     })
+}
+
+impl JointGaussian {
+    /// The joint Gaussian of a linear damper `ẋ = μ_ẋ + A (w − μ_w) + ε`, with the
+    /// wrench distributed as `N(μ_w, Σ_w)` and independent residual `ε ~ N(0, Σ_ε)`:
+    /// `Σ_ẋw = A Σ_w` and `Σ_ẋ = A Σ_w Aᵀ + Σ_ε`. Compiling it recovers `A` exactly
+    /// (up to rounding); it is how baselines and examples state an admittance directly.
+    pub fn from_admittance(
+        weight: f64,
+        mean_wrench: [f64; WRENCH_DIM],
+        wrench_covariance: &Matrix6<f64>,
+        admittance: &SMatrix<f64, VELOCITY_DIM, WRENCH_DIM>,
+        mean_velocity: [f64; VELOCITY_DIM],
+        residual_covariance: &nalgebra::Matrix4<f64>,
+    ) -> Self {
+        let cross = admittance * wrench_covariance; // Σ_ẋw, 4×6
+        let sigma_v = cross * admittance.transpose() + residual_covariance;
+        let mut covariance = [[0.0; JOINT_DIM]; JOINT_DIM];
+        for (r, row) in covariance.iter_mut().enumerate() {
+            for (c, x) in row.iter_mut().enumerate() {
+                *x = match (r < WRENCH_DIM, c < WRENCH_DIM) {
+                    (true, true) => wrench_covariance[(r, c)],
+                    (false, true) => cross[(r - WRENCH_DIM, c)],
+                    (true, false) => cross[(c - WRENCH_DIM, r)],
+                    (false, false) => sigma_v[(r - WRENCH_DIM, c - WRENCH_DIM)],
+                };
+            }
+        }
+        let mut mean = [0.0; JOINT_DIM];
+        mean[..WRENCH_DIM].copy_from_slice(&mean_wrench);
+        mean[WRENCH_DIM..].copy_from_slice(&mean_velocity);
+        Self {
+            weight,
+            mean,
+            covariance,
+        }
+    }
 }

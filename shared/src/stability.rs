@@ -111,7 +111,10 @@ pub struct StabilityReport<const N: usize> {
 impl<const N: usize> StabilityReport<N> {
     /// Every condition holds: Theorem 1 applies.
     pub fn holds(&self) -> bool {
-        self.kp.holds && self.ki.holds && self.preload.holds && self.components.iter().all(|c| c.holds)
+        self.kp.holds
+            && self.ki.holds
+            && self.preload.holds
+            && self.components.iter().all(|c| c.holds)
     }
 
     /// The component with the smallest (15) margin and that margin.

@@ -22,6 +22,8 @@
 //! `libm::expf` is used for the exponentials (max relative error ~1e-7);
 //! `micromath`'s approximation (2.4e-3) would put ~1e-3 errors in `h^i`.
 #![allow(non_snake_case)] // A^i, L⁻¹: the paper's names read better.
+// Lane loops index several per-lane arrays in lockstep: `for k in 0..N` says so best.
+#![allow(clippy::needless_range_loop)]
 
 use crate::frames::{Tip, Wrench};
 use heapless::Vec;
@@ -34,8 +36,17 @@ pub const WRENCH_DIM: usize = 6;
 pub const VELOCITY_DIM: usize = 4;
 /// Dimension of the joint `(w, ẋ_c)` the mixture is fitted over.
 pub const JOINT_DIM: usize = WRENCH_DIM + VELOCITY_DIM;
+/// The evaluator capacity the cell uses: the paper's K = 15 plus one empty lane,
+/// because a lane count that is a multiple of 4 or 8 lets every lane loop run as
+/// whole SIMD vectors (measured: 124 ns per evaluation at capacity 16 against
+/// 255 ns at capacity 15, `cargo bench -p shared`).
+pub const CELL_CAPACITY: usize = 16;
+/// The evaluator type the board and the cell PC use.
+pub type CellGmr = Gmr<CELL_CAPACITY>;
 /// Packed size of a 6×6 lower-triangular matrix.
 const TRI: usize = WRENCH_DIM * (WRENCH_DIM + 1) / 2;
+/// Log weights this far below the largest are taken as zero weight (see `lanes`).
+const MIN_LOG_WEIGHT: f32 = -30.0;
 /// ln(2π).
 const LN_2PI: f64 = 1.837_877_066_409_345_5;
 
@@ -101,7 +112,8 @@ pub enum GmrError {
     OutOfRange,
 }
 
-/// One compiled component: what the hot path needs, in f32.
+/// One compiled component, for inspection and serialisation: what the hot path
+/// needs, in f32. (The evaluator itself stores these lane by lane, see [`Gmr`].)
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Component {
     mean_wrench: [f32; WRENCH_DIM],
@@ -115,40 +127,6 @@ pub struct Component {
 }
 
 impl Component {
-    /// `ln(α N(w | μ_w, Σ_w))`; NaN (from an overflowing distance) maps to −∞.
-    #[inline(always)]
-    fn log_weight(&self, w: &[f32; WRENCH_DIM]) -> f32 {
-        let mut d = [0.0f32; WRENCH_DIM];
-        for j in 0..WRENCH_DIM {
-            d[j] = w[j] - self.mean_wrench[j];
-        }
-        let mut q = 0.0f32;
-        let mut k = 0;
-        for r in 0..WRENCH_DIM {
-            let mut z = 0.0f32;
-            for dj in d.iter().take(r + 1) {
-                z += self.whiten[k] * dj;
-                k += 1;
-            }
-            q += z * z;
-        }
-        let l = self.log_norm - 0.5 * q;
-        if l.is_nan() { f32::NEG_INFINITY } else { l }
-    }
-
-    /// `μ_ẋ + A (w − μ_w)`: this component's linear damper (eq. 8).
-    #[inline(always)]
-    fn local_velocity(&self, w: &[f32; WRENCH_DIM]) -> CorrectiveVelocity {
-        let mut y = self.mean_velocity;
-        for j in 0..WRENCH_DIM {
-            let dj = w[j] - self.mean_wrench[j];
-            for (yr, row) in y.iter_mut().zip(&self.gain) {
-                *yr += row[j] * dj;
-            }
-        }
-        y
-    }
-
     /// The admittance `A^i` (eq. 7), 4×6.
     pub fn admittance(&self) -> Matrix4x6<f32> {
         Matrix4x6::from_fn(|r, c| self.gain[r][c])
@@ -184,9 +162,29 @@ pub struct Blend {
 ///
 /// `N` is a capacity, not the model's size: one binary can load models with any
 /// number of components `K ≤ N` (the paper's `K = 15`; BIC may choose another).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+///
+/// Storage is one lane per component (structure of arrays): every step of the
+/// evaluation is a loop over the `N` lanes with a fixed trip count, which the
+/// compiler turns into SIMD across components. Unused lanes have a log weight of
+/// −∞ and zero parameters, so they contribute exactly nothing.
+#[derive(Clone, Debug, PartialEq)]
 pub struct Gmr<const N: usize> {
-    components: Vec<Component, N>,
+    len: usize,
+    mean_wrench: [[f32; N]; WRENCH_DIM],
+    whiten: [[f32; N]; TRI],
+    log_norm: [f32; N],
+    mean_velocity: [[f32; N]; VELOCITY_DIM],
+    gain: [[[f32; N]; WRENCH_DIM]; VELOCITY_DIM],
+}
+
+/// Per-lane intermediate results of one evaluation.
+struct Lanes<const N: usize> {
+    /// `w − μ_w^i`.
+    offset: [[f32; N]; WRENCH_DIM],
+    /// Unnormalised responsibilities `exp(ln α^i N^i(w) − max)`.
+    weight: [f32; N],
+    /// Their sum (≥ 1: the largest is exp(0)).
+    sum: f32,
 }
 
 impl<const N: usize> Gmr<N> {
@@ -204,67 +202,175 @@ impl<const N: usize> Gmr<N> {
         if sum.is_finite() && (sum - 1.0).abs() > 1e-6 {
             return Err(CompileError::WeightsNotNormalised { sum });
         }
-        let mut components = Vec::new();
+        let mut gmr = Self::empty();
         for (i, g) in mixture.iter().enumerate() {
-            let c = compile_component(i, g, sum)?;
-            // Cannot fail: the length was checked against N above.
-            let _ = components.push(c);
+            gmr.set_lane(i, &compile_component(i, g, sum)?);
         }
-        Ok(Self { components })
+        gmr.len = mixture.len();
+        Ok(gmr)
+    }
+
+    /// Rebuilds an evaluator from compiled components (e.g. read from a file).
+    pub fn from_components(components: &[Component]) -> Result<Self, CompileError> {
+        if components.is_empty() || components.len() > N {
+            return Err(CompileError::ComponentCount {
+                given: components.len(),
+                capacity: N,
+            });
+        }
+        let mut gmr = Self::empty();
+        for (i, c) in components.iter().enumerate() {
+            let finite = c.log_norm.is_finite()
+                && c.mean_wrench
+                    .iter()
+                    .chain(&c.mean_velocity)
+                    .chain(&c.whiten)
+                    .all(|x| x.is_finite())
+                && c.gain.iter().flatten().all(|x| x.is_finite());
+            if !finite {
+                return Err(CompileError::NonFinite { component: i });
+            }
+            gmr.set_lane(i, c);
+        }
+        gmr.len = components.len();
+        Ok(gmr)
+    }
+
+    fn empty() -> Self {
+        Self {
+            len: 0,
+            mean_wrench: [[0.0; N]; WRENCH_DIM],
+            whiten: [[0.0; N]; TRI],
+            log_norm: [f32::NEG_INFINITY; N],
+            mean_velocity: [[0.0; N]; VELOCITY_DIM],
+            gain: [[[0.0; N]; WRENCH_DIM]; VELOCITY_DIM],
+        }
+    }
+
+    fn set_lane(&mut self, k: usize, c: &Component) {
+        for j in 0..WRENCH_DIM {
+            self.mean_wrench[j][k] = c.mean_wrench[j];
+        }
+        for t in 0..TRI {
+            self.whiten[t][k] = c.whiten[t];
+        }
+        self.log_norm[k] = c.log_norm;
+        for r in 0..VELOCITY_DIM {
+            self.mean_velocity[r][k] = c.mean_velocity[r];
+            for j in 0..WRENCH_DIM {
+                self.gain[r][j][k] = c.gain[r][j];
+            }
+        }
     }
 
     /// Number of components `K`.
     pub fn len(&self) -> usize {
-        self.components.len()
+        self.len
     }
 
     /// Always false: a compiled model has at least one component.
     pub fn is_empty(&self) -> bool {
-        self.components.is_empty()
+        self.len == 0
     }
 
-    /// The compiled components, for inspection (`A^i`, preloads, means).
-    pub fn components(&self) -> &[Component] {
-        &self.components
+    /// Component `i` (`A^i`, preload, means), or `None` past the end.
+    pub fn component(&self, k: usize) -> Option<Component> {
+        (k < self.len).then(|| self.lane(k))
     }
 
-    /// Unnormalised responsibilities `exp(ln α^i N^i − max)` into `out`; returns their sum.
+    /// All components in order.
+    pub fn components(&self) -> impl ExactSizeIterator<Item = Component> + '_ {
+        (0..self.len).map(|k| self.lane(k))
+    }
+
+    fn lane(&self, k: usize) -> Component {
+        Component {
+            mean_wrench: core::array::from_fn(|j| self.mean_wrench[j][k]),
+            mean_velocity: core::array::from_fn(|r| self.mean_velocity[r][k]),
+            whiten: core::array::from_fn(|t| self.whiten[t][k]),
+            log_norm: self.log_norm[k],
+            gain: core::array::from_fn(|r| core::array::from_fn(|j| self.gain[r][j][k])),
+        }
+    }
+
+    /// The shared front half of every evaluation: offsets, Mahalanobis distances,
+    /// log weights and their max-shifted exponentials.
     #[inline(always)]
-    fn unnormalised(&self, w: &[f32; WRENCH_DIM], out: &mut [f32; N]) -> Result<f32, GmrError> {
+    fn lanes(&self, w: &[f32; WRENCH_DIM]) -> Result<Lanes<N>, GmrError> {
         if !w.iter().all(|x| x.is_finite()) {
             return Err(GmrError::NonFiniteInput);
         }
-        let mut max = f32::NEG_INFINITY;
-        for (o, c) in out.iter_mut().zip(&self.components) {
-            *o = c.log_weight(w);
-            max = max.max(*o);
+        let mut offset = [[0.0f32; N]; WRENCH_DIM];
+        for j in 0..WRENCH_DIM {
+            for k in 0..N {
+                offset[j][k] = w[j] - self.mean_wrench[j][k];
+            }
         }
+        // q = |L⁻¹ (w − μ_w)|², row by row of the packed triangle.
+        let mut q = [0.0f32; N];
+        let mut t = 0;
+        for r in 0..WRENCH_DIM {
+            let mut z = [0.0f32; N];
+            for d in offset.iter().take(r + 1) {
+                for k in 0..N {
+                    z[k] += self.whiten[t][k] * d[k];
+                }
+                t += 1;
+            }
+            for k in 0..N {
+                q[k] += z[k] * z[k];
+            }
+        }
+        let mut log_weight = [0.0f32; N];
+        for k in 0..N {
+            let l = self.log_norm[k] - 0.5 * q[k];
+            // A distance that overflowed (inf − inf) must not win the max as NaN.
+            log_weight[k] = if l.is_nan() { f32::NEG_INFINITY } else { l };
+        }
+        let max = lane_reduce(&log_weight, f32::NEG_INFINITY, f32::max);
         if !max.is_finite() {
             return Err(GmrError::OutOfRange);
         }
-        let mut sum = 0.0f32;
-        for o in out.iter_mut().take(self.components.len()) {
-            *o = libm::expf(*o - max);
-            sum += *o;
+        let mut weight = [0.0f32; N];
+        for (h, l) in weight.iter_mut().zip(&log_weight).take(self.len) {
+            // Below e^−30 ≈ 1e−13 of the largest weight a component is under f32's
+            // resolution of the sum; skipping it also keeps `expf` off its slow
+            // underflow path (most components are far from any one input).
+            let x = l - max;
+            *h = if x > MIN_LOG_WEIGHT {
+                libm::expf(x)
+            } else {
+                0.0
+            };
         }
-        Ok(sum)
+        let sum = lane_reduce(&weight, 0.0, |a, b| a + b);
+        Ok(Lanes {
+            offset,
+            weight,
+            sum,
+        })
     }
 
-    /// The corrective velocity `ẋ_c*` for a tip wrench (eq. 5).
+    /// The corrective velocity `ẋ_c*` for a tip wrench (eq. 5), as
+    /// `Σ h^i(w) [μ_ẋ^i + A^i (w − μ_w^i)]` (eq. 8).
     pub fn evaluate(&self, wrench: &Wrench<Tip>) -> Result<CorrectiveVelocity, GmrError> {
-        let w = wrench.to_array();
-        let mut h = [0.0f32; N];
-        let sum = self.unnormalised(&w, &mut h)?;
+        let lanes = self.lanes(&wrench.to_array())?;
+        let inv = 1.0 / lanes.sum;
         let mut out = [0.0f32; VELOCITY_DIM];
-        for (hi, c) in h.iter().zip(&self.components) {
-            let y = c.local_velocity(&w);
-            for (o, yr) in out.iter_mut().zip(y) {
-                *o += hi * yr;
+        for (o, (mean, gain)) in out
+            .iter_mut()
+            .zip(self.mean_velocity.iter().zip(&self.gain))
+        {
+            let mut y = *mean;
+            for (g, d) in gain.iter().zip(&lanes.offset) {
+                for k in 0..N {
+                    y[k] += g[k] * d[k];
+                }
             }
-        }
-        let inv = 1.0 / sum;
-        for o in out.iter_mut() {
-            *o *= inv;
+            for k in 0..N {
+                y[k] *= lanes.weight[k];
+            }
+            *o = lane_reduce(&y, 0.0, |a, b| a + b) * inv;
         }
         // Unreachable for finite inputs and a compiled model; kept as the last guard
         // between this function and a robot command.
@@ -277,9 +383,11 @@ impl<const N: usize> Gmr<N> {
 
     /// The responsibilities `h^i(w)` (eq. 6), one per component, summing to 1.
     pub fn responsibilities(&self, wrench: &Wrench<Tip>) -> Result<Vec<f32, N>, GmrError> {
-        let mut h = [0.0f32; N];
-        let sum = self.unnormalised(&wrench.to_array(), &mut h)?;
-        Ok(h[..self.len()].iter().map(|x| x / sum).collect())
+        let lanes = self.lanes(&wrench.to_array())?;
+        Ok(lanes.weight[..self.len]
+            .iter()
+            .map(|x| x / lanes.sum)
+            .collect())
     }
 
     /// The blended admittance `Ā(w)` and preload `μ̄(w)` (eqs. 9–10).
@@ -287,7 +395,7 @@ impl<const N: usize> Gmr<N> {
         let h = self.responsibilities(wrench)?;
         let mut admittance = Matrix4x6::zeros();
         let mut preload = Vector4::zeros();
-        for (hi, c) in h.iter().zip(&self.components) {
+        for (hi, c) in h.iter().zip(self.components()) {
             admittance += c.admittance() * *hi;
             preload += c.preload() * *hi;
         }
@@ -295,6 +403,33 @@ impl<const N: usize> Gmr<N> {
             admittance,
             preload,
         })
+    }
+}
+
+/// Reduces the lanes with `op` through four independent accumulators: a single
+/// chain (`acc = op(acc, x[k])`) is a serial dependency the compiler may not
+/// reorder for floats, and was the evaluator's bottleneck.
+#[inline(always)]
+fn lane_reduce<const N: usize>(x: &[f32; N], init: f32, op: impl Fn(f32, f32) -> f32) -> f32 {
+    let mut acc = [init; 4];
+    for (k, v) in x.iter().enumerate() {
+        acc[k % 4] = op(acc[k % 4], *v);
+    }
+    op(op(acc[0], acc[1]), op(acc[2], acc[3]))
+}
+
+/// Serialised as its list of components, so the file format does not depend on `N`.
+impl<const N: usize> Serialize for Gmr<N> {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.collect_seq(self.components())
+    }
+}
+
+impl<'de, const N: usize> Deserialize<'de> for Gmr<N> {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        let components = Vec::<Component, N>::deserialize(d)?;
+        Self::from_components(&components)
+            .map_err(|_| serde::de::Error::custom("invalid GMR components (empty or non-finite)"))
     }
 }
 

@@ -151,7 +151,6 @@ pub fn check<const N: usize>(
 ) -> StabilityReport<N> {
     let max_preload = gmr
         .components()
-        .iter()
         .map(|c| {
             let b: Vector4<f32> = c.preload();
             f64::from(b.norm())
@@ -160,8 +159,7 @@ pub fn check<const N: usize>(
     let preload_margin = preload_tolerance - max_preload;
     let components = gmr
         .components()
-        .iter()
-        .map(|c| Condition::semidefinite(&(gains.kp * embed_admittance(c, feed) * gains.kd)))
+        .map(|c| Condition::semidefinite(&(gains.kp * embed_admittance(&c, feed) * gains.kd)))
         .collect();
     StabilityReport {
         kp: Condition::semidefinite(&gains.kp),

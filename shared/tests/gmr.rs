@@ -146,7 +146,7 @@ fn from_admittance_round_trips_a_stated_damper() {
         &(Matrix4::identity() * 1e-8),
     );
     let gmr = Gmr::<1>::compile(&[g]).unwrap();
-    let got = gmr.components()[0].admittance();
+    let got = gmr.component(0).unwrap().admittance();
     for r in 0..4 {
         for c in 0..6 {
             assert!((f64::from(got[(r, c)]) - a[(r, c)]).abs() < 1e-7);

@@ -136,7 +136,7 @@ fn a_passing_report_means_a_stable_closed_loop() {
         });
         let gmr = Gmr::<1>::compile(&[damper(a, [0.0; 4])]).unwrap();
         let report = check(&gmr, &feed, &g, 1e-6);
-        let a6 = embed_admittance(&gmr.components()[0], &feed);
+        let a6 = embed_admittance(&gmr.component(0).unwrap(), &feed);
         let stable = closed_loop_is_hurwitz(&a6, &g);
         if report.holds() {
             passed += 1;
@@ -168,7 +168,7 @@ fn the_design_rule_reduces_15_to_the_admittance_itself() {
             }
         });
         let gmr = Gmr::<1>::compile(&[damper(a, [0.0; 4])]).unwrap();
-        let a6 = embed_admittance(&gmr.components()[0], &feed);
+        let a6 = embed_admittance(&gmr.component(0).unwrap(), &feed);
         let margin_a = shared::stability::min_sym_eigenvalue(&a6);
         let report = check(&gmr, &feed, &gains(), 1e-6);
         // Zero rows/columns (ω_z) give a zero eigenvalue; compare signs away from it.

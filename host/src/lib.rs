@@ -2,3 +2,4 @@
 //! issues land) recording, learning, the robot link and the insertion controller.
 
 pub mod model;
+pub mod stream_motion;

@@ -2,4 +2,5 @@
 //! issues land) recording, learning, the robot link and the insertion controller.
 
 pub mod model;
+pub mod report;
 pub mod stream_motion;

@@ -1,1 +1,168 @@
-fn main() {}
+//! `pegctl`: the cell PC's command line.
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use clap::{Args, Parser, Subcommand};
+use host::model::{ModelFile, synthetic_mixture};
+use host::report::{self, StabilitySettings};
+use shared::admittance::FeedLaw;
+
+#[derive(Parser)]
+#[command(
+    name = "pegctl",
+    version,
+    about = "Teach a robot peg-in-hole insertion by demonstration"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// The main job in the virtual cell. For now: make a model, store it, reload it,
+    /// and report its stability and what it commands.
+    Demo {
+        /// Output folder.
+        #[arg(long, default_value = "out")]
+        out: PathBuf,
+        /// Seed for everything random.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        #[command(flatten)]
+        stability: StabilityArgs,
+    },
+    /// Model files.
+    #[command(subcommand)]
+    Model(ModelCommand),
+}
+
+#[derive(Subcommand)]
+enum ModelCommand {
+    /// Write a synthetic 15-component state-varying admittance (not learned).
+    Synth {
+        /// The model file to write.
+        #[arg(long)]
+        out: PathBuf,
+        /// Seed for the ±20 % gain variation.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+    },
+    /// Verify a model file, check Theorem 1, and show its dampers and probe commands.
+    /// Exits with status 3 when Theorem 1 is not shown to hold.
+    Report {
+        /// The model file.
+        path: PathBuf,
+        #[command(flatten)]
+        stability: StabilityArgs,
+    },
+}
+
+/// The loop model for Theorem 1 (see docs/conventions.md).
+#[derive(Args, Clone, Copy)]
+struct StabilityArgs {
+    /// Environment damping on the linear axes, N·s/m.
+    #[arg(long, default_value_t = StabilitySettings::default().kd_linear)]
+    kd_linear: f64,
+    /// Environment damping on the rotational axes, N·m·s/rad.
+    #[arg(long, default_value_t = StabilitySettings::default().kd_angular)]
+    kd_angular: f64,
+    /// Position gain K_I on every axis.
+    #[arg(long, default_value_t = StabilitySettings::default().ki)]
+    ki: f64,
+    /// Largest preload |b^i| taken as zero for condition (14), m/s or rad/s.
+    #[arg(long, default_value_t = StabilitySettings::default().preload_tolerance)]
+    preload_tolerance: f64,
+    /// Feed speed, m/s.
+    #[arg(long, default_value_t = FeedLaw::default().feed_speed)]
+    feed_speed: f32,
+    /// Axial force at which the feed stops, N.
+    #[arg(long, default_value_t = FeedLaw::default().stop_force)]
+    stop_force: f32,
+}
+
+impl StabilityArgs {
+    fn settings(&self) -> StabilitySettings {
+        StabilitySettings {
+            kd_linear: self.kd_linear,
+            kd_angular: self.kd_angular,
+            ki: self.ki,
+            preload_tolerance: self.preload_tolerance,
+        }
+    }
+    fn feed(&self) -> FeedLaw {
+        FeedLaw {
+            feed_speed: self.feed_speed,
+            stop_force: self.stop_force,
+        }
+    }
+}
+
+fn main() -> ExitCode {
+    match run(Cli::parse()) {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("pegctl: {e}");
+            ExitCode::from(2)
+        }
+    }
+}
+
+fn run(cli: Cli) -> Result<ExitCode, Box<dyn std::error::Error>> {
+    match cli.command {
+        Command::Demo {
+            out,
+            seed,
+            stability,
+        } => {
+            std::fs::create_dir_all(&out)?;
+            let path = out.join("model.json");
+            let provenance = format!(
+                "synthetic (pegctl model synth --seed {seed}); not learned from demonstrations"
+            );
+            ModelFile::new(provenance, synthetic_mixture(seed)).save(&path)?;
+            println!("wrote {}", path.display());
+            report_model(&path, &stability)
+        }
+        Command::Model(ModelCommand::Synth { out, seed }) => {
+            let provenance = format!(
+                "synthetic (pegctl model synth --seed {seed}); not learned from demonstrations"
+            );
+            ModelFile::new(provenance, synthetic_mixture(seed)).save(&out)?;
+            println!("wrote {}", out.display());
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Model(ModelCommand::Report { path, stability }) => report_model(&path, &stability),
+    }
+}
+
+fn report_model(path: &Path, args: &StabilityArgs) -> Result<ExitCode, Box<dyn std::error::Error>> {
+    let file = ModelFile::load(path)?;
+    let gmr = file.compile(path)?;
+    let feed = args.feed();
+    println!(
+        "model {}: K = {} components, checksum {} verified",
+        path.display(),
+        gmr.len(),
+        file.checksum
+    );
+    println!("provenance: {}", file.provenance);
+    let (stability, text) = report::stability(&gmr, &feed, &args.settings());
+    println!();
+    print!("{text}");
+    println!();
+    println!("dampers (the paper's physical reading, eqs. 6–10):");
+    print!("{}", report::components(&gmr, &stability));
+    println!();
+    println!(
+        "commanded tip twist for probe contact wrenches (feed {} mm/s, stop at {} N):",
+        feed.feed_speed * 1e3,
+        feed.stop_force
+    );
+    print!("{}", report::probes(&gmr, &feed));
+    Ok(if stability.holds() {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::from(3)
+    })
+}

@@ -21,7 +21,8 @@
 //!
 //! `libm::expf` is used for the exponentials (max relative error ~1e-7);
 //! `micromath`'s approximation (2.4e-3) would put ~1e-3 errors in `h^i`.
-#![allow(non_snake_case)] // A^i, L⁻¹: the paper's names read better.
+#![allow(non_snake_case)]
+// A^i, L⁻¹: the paper's names read better.
 // Lane loops index several per-lane arrays in lockstep: `for k in 0..N` says so best.
 #![allow(clippy::needless_range_loop)]
 

@@ -106,6 +106,11 @@ pub struct StabilityReport<const N: usize> {
     pub max_preload: f64,
     /// (15) `K_P A^i K_d ⪰ 0`, per component.
     pub components: Vec<Condition, N>,
+    /// Per component, the smallest eigenvalue of the leading 5×5 block of
+    /// `sym(K_P A^i K_d)`: the axes the law drives. `ω_z = 0` leaves the sixth axis
+    /// undriven, so the full matrix is at best semidefinite (margin 0); this block
+    /// says how far from the boundary the driven axes are.
+    pub driven_margins: Vec<f64, N>,
 }
 
 impl<const N: usize> StabilityReport<N> {
@@ -117,12 +122,12 @@ impl<const N: usize> StabilityReport<N> {
             && self.components.iter().all(|c| c.holds)
     }
 
-    /// The component with the smallest (15) margin and that margin.
+    /// The component with the smallest (15) margin on the driven axes, and that margin.
     pub fn worst_component(&self) -> (usize, f64) {
-        self.components
+        self.driven_margins
             .iter()
+            .copied()
             .enumerate()
-            .map(|(i, c)| (i, c.margin))
             .fold((0, f64::INFINITY), |a, b| if b.1 < a.1 { b } else { a })
     }
 }
@@ -157,10 +162,16 @@ pub fn check<const N: usize>(
         })
         .fold(0.0, f64::max);
     let preload_margin = preload_tolerance - max_preload;
-    let components = gmr
-        .components()
-        .map(|c| Condition::semidefinite(&(gains.kp * embed_admittance(&c, feed) * gains.kd)))
-        .collect();
+    let mut components = Vec::new();
+    let mut driven_margins = Vec::new();
+    for c in gmr.components() {
+        let m = gains.kp * embed_admittance(&c, feed) * gains.kd;
+        let sym = (m + m.transpose()) * 0.5;
+        let driven = sym.fixed_view::<5, 5>(0, 0).into_owned();
+        // Both pushes fit: a compiled model has at most N components.
+        let _ = components.push(Condition::semidefinite(&m));
+        let _ = driven_margins.push(driven.symmetric_eigenvalues().min());
+    }
     StabilityReport {
         kp: Condition::semidefinite(&gains.kp),
         ki: Condition::definite(&gains.ki),
@@ -170,5 +181,6 @@ pub fn check<const N: usize>(
         },
         max_preload,
         components,
+        driven_margins,
     }
 }

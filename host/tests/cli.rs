@@ -1,0 +1,47 @@
+//! `pegctl` as a user runs it: exit codes and messages.
+use std::process::Command;
+
+fn pegctl(args: &[&str]) -> (i32, String, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_pegctl"))
+        .args(args)
+        .output()
+        .expect("pegctl runs");
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stdout).into(),
+        String::from_utf8_lossy(&out.stderr).into(),
+    )
+}
+
+#[test]
+fn demo_writes_a_model_and_reports_it_stable() {
+    let dir = std::env::temp_dir().join(format!("pegctl-cli-{}", std::process::id()));
+    let (code, out, err) = pegctl(&["demo", "--out", dir.to_str().unwrap()]);
+    assert_eq!(code, 0, "{out}{err}");
+    assert!(out.contains("verdict: STABLE"), "{out}");
+    assert!(out.contains("15/15 components"), "{out}");
+    assert!(dir.join("model.json").exists());
+
+    // A damaged model: exit 2 and the reason, no report.
+    let path = dir.join("model.json");
+    let text = std::fs::read_to_string(&path).unwrap();
+    std::fs::write(
+        &path,
+        text.replacen("\"weight\": 0.3", "\"weight\": 0.31", 1),
+    )
+    .unwrap();
+    let (code, _, err) = pegctl(&["model", "report", path.to_str().unwrap()]);
+    assert_eq!(code, 2);
+    assert!(err.contains("checksum"), "{err}");
+
+    // Theorem 1 fails with a negative feed admittance (a feed that speeds up under load): exit 3.
+    pegctl(&["model", "synth", "--out", path.to_str().unwrap()]);
+    let (code, out, _) = pegctl(&[
+        "model",
+        "report",
+        path.to_str().unwrap(),
+        "--stop-force=-20",
+    ]);
+    assert_eq!(code, 3, "{out}");
+    assert!(out.contains("NOT SHOWN STABLE"));
+}

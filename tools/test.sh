@@ -1,0 +1,43 @@
+#!/usr/bin/env bash
+# The project's one test command (the README's and CI's): formatting, lints, every
+# test of the workspace, and the no_std cross-build for the HDD's Cortex-M4F.
+# Every step runs even when an earlier one fails; a step that cannot run because
+# something is missing counts as a failure and says so.
+set -u
+cd "$(dirname "$0")/.."
+
+declare -a results=()
+failed=0
+step() {
+    local name=$1
+    shift
+    echo
+    echo "=== $name: $*"
+    if "$@"; then
+        results+=("PASS     $name")
+    else
+        results+=("FAIL     $name")
+        failed=1
+    fi
+}
+missing() {
+    echo
+    echo "!!! $1: NOT RUN: $2"
+    results+=("MISSING  $1 ($2)")
+    failed=1
+}
+
+step "format" cargo fmt --all -- --check
+step "clippy" cargo clippy --workspace --all-targets -- -D warnings
+step "tests" cargo test --workspace
+
+if rustup target list --installed 2>/dev/null | grep -qx thumbv7em-none-eabihf; then
+    step "shared for thumbv7em-none-eabihf (no_std)" cargo build -p shared --release --target thumbv7em-none-eabihf
+else
+    missing "shared for thumbv7em-none-eabihf (no_std)" "target not installed; run: rustup target add thumbv7em-none-eabihf"
+fi
+
+echo
+echo "=== summary"
+printf '  %s\n' "${results[@]}"
+exit $failed

@@ -13,7 +13,7 @@
 //! | [`admittance`] | the feed law and the full 6-D admittance command | §IV |
 //! | [`stability`] | the conditions of Theorem 1 on the 6-D embedding, with margins | eqs. (12)–(15) |
 //! | [`link`] | the HDD→PC link frames (postcard + CRC-32C + COBS) and 64-bit timestamps | — |
-//! | [`ati`] | the ATI F/T CAN OEM status word | — |
+//! | [`ati`] | the ATI F/T CAN OEM protocol: codec, sensor session over `embedded-can`, status word | — |
 //!
 //! Conventions, stated once (see also `docs/conventions.md`):
 //! - SI units everywhere (m, s, N, N·m, rad).

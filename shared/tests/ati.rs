@@ -1,0 +1,478 @@
+//! The ATI CAN protocol: frames checked byte by byte against layouts written out by
+//! hand from the protocol description, and every failure of a session provoked over
+//! a scripted in-process bus.
+use std::cell::{Cell, RefCell};
+use std::collections::VecDeque;
+use std::rc::Rc;
+
+use shared::ati::codec::{Answer, BaudRate, FirmwareVersion, RawFrame, Request};
+use shared::ati::session::{Clock, SessionError};
+use shared::ati::{Session, Status};
+
+const BASE: u8 = 0x20;
+
+/// Simulated time shared by the bus and the session; idling advances it 10 µs.
+#[derive(Clone, Default)]
+struct SimClock(Rc<Cell<u64>>);
+impl Clock for SimClock {
+    fn now_us(&mut self) -> u64 {
+        self.0.get()
+    }
+    fn idle(&mut self) {
+        self.0.set(self.0.get() + 10);
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct BusFault;
+impl embedded_can::Error for BusFault {
+    fn kind(&self) -> embedded_can::ErrorKind {
+        embedded_can::ErrorKind::Bit
+    }
+}
+
+type Reply = (u64, Result<RawFrame, BusFault>);
+type Responder = Box<dyn FnMut(&RawFrame) -> Vec<Reply>>;
+
+/// A bus whose device is a closure: each transmitted frame yields replies, each
+/// delivered `delay` µs later. Everything sent is recorded.
+struct ScriptedBus {
+    clock: SimClock,
+    responder: Responder,
+    queue: VecDeque<(u64, Result<RawFrame, BusFault>)>,
+    sent: Rc<RefCell<Vec<RawFrame>>>,
+}
+
+impl embedded_can::nb::Can for ScriptedBus {
+    type Frame = RawFrame;
+    type Error = BusFault;
+    fn transmit(&mut self, frame: &RawFrame) -> nb::Result<Option<RawFrame>, BusFault> {
+        self.sent.borrow_mut().push(frame.clone());
+        let now = self.clock.0.get();
+        for (delay, reply) in (self.responder)(frame) {
+            self.queue.push_back((now + delay, reply));
+        }
+        Ok(None)
+    }
+    fn receive(&mut self) -> nb::Result<RawFrame, BusFault> {
+        match self.queue.front() {
+            Some((at, _)) if *at <= self.clock.0.get() => match self.queue.pop_front() {
+                Some((_, Ok(f))) => Ok(f),
+                Some((_, Err(e))) => Err(nb::Error::Other(e)),
+                None => Err(nb::Error::WouldBlock),
+            },
+            _ => Err(nb::Error::WouldBlock),
+        }
+    }
+}
+
+/// A non-identity calibration, as a real sensor has.
+fn calibration() -> [[f32; 6]; 6] {
+    std::array::from_fn(|i| {
+        std::array::from_fn(|j| {
+            if i == j {
+                5000.0 + 100.0 * i as f32
+            } else {
+                37.5 * (i as f32 - j as f32)
+            }
+        })
+    })
+}
+
+/// A well-behaved sensor, answers built by hand from the layout in REFERENCE §4
+/// (not by the codec under test).
+fn honest_sensor(gauges: Rc<Cell<[i16; 6]>>, status: u16) -> Responder {
+    Box::new(move |f: &RawFrame| {
+        let id = f.id;
+        let frame = |id: u16, d: &[u8]| (5, Ok(RawFrame::standard(id, d)));
+        match (id, f.data.as_slice()) {
+            (0x200, []) => {
+                let g = gauges.get();
+                let be = |x: i16| x.to_be_bytes();
+                let mut a = status.to_be_bytes().to_vec();
+                for k in [0, 2, 4] {
+                    a.extend_from_slice(&be(g[k]));
+                }
+                let mut b = Vec::new();
+                for k in [1, 3, 5] {
+                    b.extend_from_slice(&be(g[k]));
+                }
+                vec![frame(0x200, &a), (8, Ok(RawFrame::standard(0x201, &b)))]
+            }
+            (0x202, [row]) => {
+                let r = calibration()[*row as usize];
+                (0..3)
+                    .map(|p| {
+                        let mut d = r[2 * p].to_bits().to_be_bytes().to_vec();
+                        d.extend_from_slice(&r[2 * p + 1].to_bits().to_be_bytes());
+                        frame(0x202 + p as u16, &d)
+                    })
+                    .collect()
+            }
+            (0x205, []) => vec![frame(0x205, b"FT12345\0")],
+            (0x206, [i]) => vec![frame(0x206, &[*i])],
+            (0x207, []) => vec![frame(0x207, &[0, 0x0F, 0x42, 0x40, 0, 0, 0x03, 0xE8])], // 1,000,000 and 1,000
+            (0x208, []) => vec![frame(0x208, &[2, 3])],
+            (0x209, [_]) => vec![frame(0x209, &[0x0B, 0xB8])],
+            (0x20F, []) => vec![frame(0x20F, &[4, 2, 0x01, 0x02])],
+            _ => vec![],
+        }
+    })
+}
+
+fn bus(responder: Responder) -> (ScriptedBus, SimClock, Rc<RefCell<Vec<RawFrame>>>) {
+    let clock = SimClock::default();
+    let sent = Rc::new(RefCell::new(Vec::new()));
+    let bus = ScriptedBus {
+        clock: clock.clone(),
+        responder,
+        queue: VecDeque::new(),
+        sent: sent.clone(),
+    };
+    (bus, clock, sent)
+}
+
+#[test]
+fn request_frames_are_the_protocols_bytes() {
+    let expect: [(Request, u16, &[u8]); 11] = [
+        (Request::ReadGauges, 0x200, &[]),
+        (Request::ReadCalibrationRow(5), 0x202, &[5]),
+        (Request::ReadSerialNumber, 0x205, &[]),
+        (Request::SelectCalibration(3), 0x206, &[3]),
+        (Request::ReadCountsPerUnit, 0x207, &[]),
+        (Request::ReadUnits, 0x208, &[]),
+        (Request::ReadAdcVoltage(1), 0x209, &[1]),
+        (Request::Reset, 0x20C, &[]),
+        (Request::SetBaseId(0x21), 0x20D, &[0x21]),
+        (Request::SetBaudRate(BaudRate::K500), 0x20E, &[3]),
+        (Request::ReadFirmwareVersion, 0x20F, &[]),
+    ];
+    for (req, id, data) in expect {
+        let f = req.encode(BASE);
+        assert_eq!((f.id, f.data.as_slice()), (id, data), "{req:?}");
+        assert_eq!(
+            Request::decode(BASE, id, data),
+            Some(req),
+            "the sensor side reads it back"
+        );
+    }
+    // Base id 0x7F, the largest: 0x7F0 + opcode.
+    assert_eq!(Request::ReadFirmwareVersion.encode(0x7F).id, 0x7FF);
+}
+
+#[test]
+fn answer_frames_are_the_protocols_bytes() {
+    let expect: [(Answer, u16, &[u8]); 9] = [
+        (
+            Answer::GaugesFirst {
+                status: Status(0x8001),
+                gauges: [1, -2, 0x1234],
+            },
+            0x200,
+            &[0x80, 0x01, 0, 1, 0xFF, 0xFE, 0x12, 0x34],
+        ),
+        (
+            Answer::GaugesSecond([-32768, 32767, 256]),
+            0x201,
+            &[0x80, 0, 0x7F, 0xFF, 1, 0],
+        ),
+        (
+            Answer::CalibrationPart {
+                part: 1,
+                coefficients: [1.0, -2.5],
+            },
+            0x203,
+            &[0x3F, 0x80, 0, 0, 0xC0, 0x20, 0, 0],
+        ),
+        (Answer::SerialNumber(*b"FT12345 "), 0x205, b"FT12345 "),
+        (Answer::CalibrationSelected(2), 0x206, &[2]),
+        (
+            Answer::CountsPerUnit {
+                force: 1_000_000,
+                torque: 1000,
+            },
+            0x207,
+            &[0, 0x0F, 0x42, 0x40, 0, 0, 0x03, 0xE8],
+        ),
+        (
+            Answer::Units {
+                force: 2,
+                torque: 3,
+            },
+            0x208,
+            &[2, 3],
+        ),
+        (Answer::AdcVoltage(3000), 0x209, &[0x0B, 0xB8]),
+        (
+            Answer::FirmwareVersion(FirmwareVersion {
+                major: 4,
+                minor: 2,
+                build: 258,
+            }),
+            0x20F,
+            &[4, 2, 1, 2],
+        ),
+    ];
+    for (answer, id, data) in expect {
+        let f = answer.encode(BASE);
+        assert_eq!((f.id, f.data.as_slice()), (id, data), "{answer:?}");
+        assert_eq!(Answer::decode(BASE, id, data), Ok(answer));
+    }
+}
+
+#[test]
+fn a_session_reads_the_description_then_converts_exactly() {
+    let gauges = Rc::new(Cell::new([100, -200, 300, -400, 500, -600]));
+    let (bus, clock, sent) = bus(honest_sensor(gauges.clone(), 0));
+    let mut s = Session::open(bus, clock, BASE, 1000).expect("opens");
+    let info = *s.info();
+    assert_eq!(info.serial_str(), "FT12345");
+    assert_eq!(
+        info.firmware,
+        FirmwareVersion {
+            major: 4,
+            minor: 2,
+            build: 258
+        }
+    );
+    assert_eq!(
+        (
+            info.counts_per_force,
+            info.counts_per_torque,
+            info.counts_assumed
+        ),
+        (1_000_000, 1000, false)
+    );
+    assert_eq!(info.calibration, calibration());
+    let ids: Vec<u16> = sent.borrow().iter().map(|f| f.id).collect();
+    assert_eq!(
+        ids,
+        [
+            0x20F, 0x205, 0x208, 0x207, 0x202, 0x202, 0x202, 0x202, 0x202, 0x202
+        ]
+    );
+
+    let sample = s.poll().unwrap();
+    assert_eq!(sample.gauges, [100, -200, 300, -400, 500, -600]);
+    // Independent conversion in f64.
+    let w = s.convert(&sample.gauges).to_array();
+    for (i, wi) in w.iter().enumerate() {
+        let counts = if i < 3 { 1e6 } else { 1e3 };
+        let expect: f64 = (0..6)
+            .map(|j| f64::from(calibration()[i][j]) * f64::from(sample.gauges[j]))
+            .sum::<f64>()
+            / counts;
+        assert!(
+            (f64::from(w[i]) - expect).abs() <= 1e-6 * expect.abs().max(1e-3),
+            "{i}: {} vs {expect}",
+            w[i]
+        );
+    }
+    // Bias: the mean gauge snapshot is subtracted.
+    s.take_bias(10).unwrap();
+    assert_eq!(s.bias(), [100.0, -200.0, 300.0, -400.0, 500.0, -600.0]);
+    assert_eq!(s.read_wrench().unwrap().to_array(), [0.0; 6]);
+    gauges.set([101, -200, 300, -400, 500, -600]);
+    let w = s.read_wrench().unwrap().to_array();
+    assert!((f64::from(w[0]) - f64::from(calibration()[0][0]) / 1e6).abs() < 1e-9);
+    assert_eq!(s.adc_voltage(1).unwrap(), 3000);
+    s.select_calibration(2).unwrap();
+    assert_eq!(s.stats().failed_polls, 0);
+}
+
+#[test]
+fn old_firmware_gets_the_default_counts() {
+    let g = Rc::new(Cell::new([0; 6]));
+    let mut honest = honest_sensor(g, 0);
+    let (bus, clock, sent) = bus(Box::new(move |f: &RawFrame| {
+        if f.id == 0x20F {
+            vec![(5, Ok(RawFrame::standard(0x20F, &[3, 7, 0, 1])))]
+        } else {
+            honest(f)
+        }
+    }));
+    let s = Session::open(bus, clock, BASE, 1000).unwrap();
+    assert!(s.info().counts_assumed && s.info().counts_per_force == 1_000_000);
+    assert!(
+        !sent.borrow().iter().any(|f| f.id == 0x207),
+        "op 0x7 is never sent to firmware 3.7"
+    );
+}
+
+/// Opens a session with an honest sensor, then swaps in `gauge_answers` for polls.
+fn faulty(
+    mut gauge_answers: impl FnMut(u32) -> Vec<Reply> + 'static,
+) -> Session<ScriptedBus, SimClock> {
+    let g = Rc::new(Cell::new([1, 2, 3, 4, 5, 6]));
+    let mut honest = honest_sensor(g, 0);
+    let mut n = 0u32;
+    let (bus, clock, _) = bus(Box::new(move |f: &RawFrame| {
+        if f.id == 0x200 {
+            n += 1;
+            gauge_answers(n)
+        } else {
+            honest(f)
+        }
+    }));
+    Session::open(bus, clock, BASE, 1000).unwrap()
+}
+
+fn first() -> RawFrame {
+    RawFrame::standard(0x200, &[0, 0, 0, 1, 0, 3, 0, 5])
+}
+fn second() -> RawFrame {
+    RawFrame::standard(0x201, &[0, 2, 0, 4, 0, 6])
+}
+
+#[test]
+fn every_failure_is_typed() {
+    type E = SessionError<BusFault>;
+    type Script = Box<dyn FnMut(u32) -> Vec<Reply>>;
+    let cases: Vec<(&str, Script, E)> = vec![
+        (
+            "silence",
+            Box::new(|_| vec![]),
+            E::Timeout {
+                awaiting: shared::ati::Opcode::Gauges,
+            },
+        ),
+        (
+            "second frame dropped",
+            Box::new(|_| vec![(5, Ok(first()))]),
+            E::MissingSecondFrame,
+        ),
+        (
+            "second frame too late",
+            Box::new(|_| vec![(5, Ok(first())), (5000, Ok(second()))]),
+            E::MissingSecondFrame,
+        ),
+        (
+            "out of order",
+            Box::new(|_| vec![(5, Ok(second())), (8, Ok(first()))]),
+            E::OutOfOrder,
+        ),
+        (
+            "first frame twice",
+            Box::new(|_| vec![(5, Ok(first())), (8, Ok(first()))]),
+            E::DuplicateFirstFrame,
+        ),
+        (
+            "wrong length",
+            Box::new(|_| {
+                vec![
+                    (5, Ok(RawFrame::standard(0x200, &[0, 0, 0, 1, 0, 3, 0]))),
+                    (8, Ok(second())),
+                ]
+            }),
+            E::WrongLength { opcode: 0, len: 7 },
+        ),
+        (
+            "unexpected answer",
+            Box::new(|_| vec![(5, Ok(RawFrame::standard(0x208, &[2, 3])))]),
+            E::Unexpected { opcode: 8 },
+        ),
+        (
+            "bus error",
+            Box::new(|_| vec![(5, Err(BusFault))]),
+            E::Bus(BusFault),
+        ),
+    ];
+    for (name, answers, expected) in cases {
+        let mut s = faulty(answers);
+        assert_eq!(s.poll(), Err(expected), "{name}");
+        assert_eq!(s.stats().failed_polls, 1, "{name}");
+    }
+    // An error flag: the complete sample is kept in the error, not returned as data.
+    let mut s = faulty(|_| {
+        vec![
+            (
+                5,
+                Ok(RawFrame::standard(0x200, &[0x80, 0x40, 0, 1, 0, 3, 0, 5])),
+            ),
+            (8, Ok(second())),
+        ]
+    });
+    match s.poll() {
+        Err(SessionError::Status(sample)) => {
+            assert!(sample.status.contains(Status::BAD_CALIBRATION) && sample.status.is_error());
+            assert_eq!(sample.gauges, [1, 2, 3, 4, 5, 6]);
+        }
+        other => panic!("{other:?}"),
+    }
+}
+
+#[test]
+fn a_late_frame_from_a_stale_request_is_never_mixed_into_the_next_sample() {
+    // Poll 1: first frame only, its second arrives after the deadline. Poll 2: the
+    // stale second frame is drained; then a fresh, consistent pair arrives.
+    let mut s = faulty(|n| match n {
+        1 => vec![
+            (5, Ok(first())),
+            (
+                1500,
+                Ok(RawFrame::standard(0x201, &[0x7F, 0, 0x7F, 0, 0x7F, 0])),
+            ),
+        ],
+        _ => vec![(5, Ok(first())), (8, Ok(second()))],
+    });
+    assert_eq!(s.poll(), Err(SessionError::MissingSecondFrame));
+    for _ in 0..100 {
+        s.clock().idle(); // 1 ms passes: the stale frame is now queued
+    }
+    assert_eq!(s.poll().unwrap().gauges, [1, 2, 3, 4, 5, 6]);
+    assert_eq!(s.stats().stale_frames, 1);
+}
+
+#[test]
+fn other_nodes_and_foreign_requests_are_ignored_and_counted() {
+    let mut s = faulty(|_| {
+        vec![
+            (1, Ok(RawFrame::standard(0x123, &[1, 2, 3]))), // another node
+            (2, Ok(RawFrame::standard(0x200, &[]))),        // another master's gauge request
+            (5, Ok(first())),
+            (8, Ok(second())),
+        ]
+    });
+    assert_eq!(s.poll().unwrap().gauges, [1, 2, 3, 4, 5, 6]);
+    assert_eq!(s.stats().ignored_frames, 2);
+}
+
+#[test]
+fn unsupported_units_and_missing_answers_at_open_are_errors() {
+    let g = Rc::new(Cell::new([0; 6]));
+    let mut honest = honest_sensor(g.clone(), 0);
+    let (b, c, _) = bus(Box::new(move |f: &RawFrame| {
+        if f.id == 0x208 {
+            vec![(5, Ok(RawFrame::standard(0x208, &[1, 1])))]
+        } else {
+            honest(f)
+        }
+    }));
+    assert_eq!(
+        Session::open(b, c, BASE, 1000).err(),
+        Some(SessionError::UnsupportedUnits {
+            force: 1,
+            torque: 1
+        })
+    );
+    let (b, c, _) = bus(Box::new(|_: &RawFrame| vec![]));
+    assert_eq!(
+        Session::open(b, c, BASE, 1000).err(),
+        Some(SessionError::Timeout {
+            awaiting: shared::ati::Opcode::FirmwareVersion
+        })
+    );
+    // A calibration row whose parts arrive out of order.
+    let mut honest = honest_sensor(g, 0);
+    let (b, c, _) = bus(Box::new(move |f: &RawFrame| {
+        let mut r = honest(f);
+        if f.id == 0x202 {
+            r.swap(0, 1);
+        }
+        r
+    }));
+    assert_eq!(
+        Session::open(b, c, BASE, 1000).err(),
+        Some(SessionError::OutOfOrder)
+    );
+}

@@ -263,9 +263,8 @@ fn a_session_reads_the_description_then_converts_exactly() {
             .sum::<f64>()
             / counts;
         assert!(
-            (f64::from(w[i]) - expect).abs() <= 1e-6 * expect.abs().max(1e-3),
-            "{i}: {} vs {expect}",
-            w[i]
+            (f64::from(*wi) - expect).abs() <= 1e-6 * expect.abs().max(1e-3),
+            "{i}: {wi} vs {expect}"
         );
     }
     // Bias: the mean gauge snapshot is subtracted.

@@ -1,0 +1,175 @@
+//! The shared driver against the virtual Mini45, in-process (the same pair runs over
+//! vcan in the integration tests): 10,000 samples at 1 kHz within one count of
+//! quantisation and none lost, and every injected fault reported as its own error.
+use shared::ati::codec::FirmwareVersion;
+use shared::ati::session::{Clock, SessionError};
+use shared::ati::{Opcode, Session, Status};
+use tools::mini45::{
+    Fault, FaultPlan, LoopbackBus, Mini45Config, NoBusError, SimClock, VirtualMini45,
+};
+
+fn signal(t_us: u64) -> [f64; 6] {
+    let t = t_us as f64 * 1e-6;
+    let s = |f: f64, a: f64| a * (std::f64::consts::TAU * f * t).sin();
+    [
+        s(0.7, 20.0),
+        s(1.3, -15.0),
+        10.0 + s(0.4, 30.0),
+        s(0.9, 0.3),
+        s(1.1, -0.25),
+        s(0.5, 0.1),
+    ]
+}
+
+fn session(
+    config: Mini45Config,
+    source: fn(u64) -> [f64; 6],
+) -> (
+    Session<LoopbackBus, SimClock>,
+    std::sync::Arc<std::sync::Mutex<FaultPlan>>,
+) {
+    let sensor = VirtualMini45::new(config, Box::new(source)).expect("invertible calibration");
+    let faults = sensor.faults();
+    let clock = SimClock::default();
+    let bus = LoopbackBus::new(sensor, clock.clone());
+    (
+        Session::open(bus, clock, 0x20, 800).expect("session opens"),
+        faults,
+    )
+}
+
+/// One count of quantisation on every gauge, seen through row `i` of the calibration.
+fn quantisation(config: &Mini45Config, i: usize) -> f64 {
+    let counts = if i < 3 {
+        config.counts_per_force
+    } else {
+        config.counts_per_torque
+    };
+    config.calibration[i]
+        .iter()
+        .map(|m| f64::from(m.abs()))
+        .sum::<f64>()
+        * 0.5
+        / f64::from(counts)
+}
+
+#[test]
+fn ten_thousand_samples_at_1khz_match_the_source_within_one_count() {
+    let config = Mini45Config::default();
+    // Bias at zero load first: the virtual gauges have zero offsets, like a real sensor.
+    let (mut s, _) = session(config.clone(), |_| [0.0; 6]);
+    let bias = s.take_bias(16).unwrap();
+    let (mut s, _) = session(config.clone(), signal);
+    s.set_bias(bias);
+    assert_eq!(s.info().calibration, config.calibration);
+    let mut worst = [0.0f64; 6];
+    for k in 0..10_000u64 {
+        let t = s.clock().now_us();
+        let next_tick = (k + 1) * 1000;
+        let w = s
+            .read_wrench()
+            .expect("no fault injected: no sample lost")
+            .to_array();
+        let truth = signal(t);
+        for i in 0..6 {
+            let e = (f64::from(w[i]) - truth[i]).abs();
+            worst[i] = worst[i].max(e / quantisation(&config, i));
+            assert!(
+                e <= quantisation(&config, i) + 1e-6 * truth[i].abs(),
+                "sample {k} channel {i}: {} vs {}",
+                w[i],
+                truth[i]
+            );
+        }
+        let now = s.clock().now_us();
+        assert!(now < next_tick, "a poll fits in its 1 ms slot ({now} µs)");
+        s.clock().advance_to(next_tick);
+    }
+    assert_eq!(s.stats().samples, 10_000);
+    assert_eq!(s.stats().failed_polls, 0);
+    eprintln!("worst error in units of one count of quantisation: {worst:?}");
+}
+
+#[test]
+fn every_injected_fault_is_its_own_typed_error() {
+    type E = SessionError<NoBusError>;
+    let cases = [
+        (
+            Fault::Silence,
+            E::Timeout {
+                awaiting: Opcode::Gauges,
+            },
+        ),
+        (Fault::DropSecondFrame, E::MissingSecondFrame),
+        (Fault::DelaySecondFrame(5_000), E::MissingSecondFrame),
+        (Fault::CorruptLength, E::WrongLength { opcode: 0, len: 7 }),
+        (Fault::SwapFrames, E::OutOfOrder),
+    ];
+    for (fault, expected) in cases {
+        let (mut s, faults) = session(Mini45Config::default(), signal);
+        assert!(s.poll().is_ok());
+        *faults.lock().unwrap() = FaultPlan { fault, every: 1 };
+        assert_eq!(s.poll(), Err(expected), "{fault:?}");
+        // Back to normal: the next poll is clean, whatever the fault left on the bus.
+        *faults.lock().unwrap() = FaultPlan::NONE;
+        for _ in 0..1000 {
+            s.clock().idle(); // let a delayed frame arrive, to be drained as stale
+        }
+        assert!(s.poll().is_ok(), "{fault:?}: recovers");
+    }
+    let (mut s, faults) = session(Mini45Config::default(), signal);
+    *faults.lock().unwrap() = FaultPlan {
+        fault: Fault::ErrorFlags(Status::SUPPLY_LOW),
+        every: 1,
+    };
+    match s.poll() {
+        Err(SessionError::Status(sample)) => assert!(sample.status.contains(Status::SUPPLY_LOW)),
+        other => panic!("{other:?}"),
+    }
+}
+
+#[test]
+fn faults_every_nth_sample_are_counted_exactly() {
+    let (mut s, faults) = session(Mini45Config::default(), signal);
+    *faults.lock().unwrap() = FaultPlan {
+        fault: Fault::DropSecondFrame,
+        every: 10,
+    };
+    let mut missing = 0;
+    for _ in 0..1000 {
+        if let Err(e) = s.poll() {
+            assert_eq!(e, SessionError::MissingSecondFrame);
+            missing += 1;
+        }
+    }
+    assert_eq!(missing, 100);
+    assert_eq!(s.stats().failed_polls, 100);
+}
+
+#[test]
+fn saturation_is_flagged_and_never_passed_off_as_data() {
+    let (mut s, _) = session(Mini45Config::default(), |_| {
+        [500.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+    });
+    match s.poll() {
+        Err(SessionError::Status(sample)) => {
+            assert!(sample.status.contains(Status::ADC_HIGH) && sample.status.is_error())
+        }
+        other => panic!("{other:?}"),
+    }
+}
+
+#[test]
+fn firmware_3_7_reports_no_counts_and_the_driver_assumes_the_default() {
+    let config = Mini45Config {
+        firmware: FirmwareVersion {
+            major: 3,
+            minor: 7,
+            build: 0,
+        },
+        ..Mini45Config::default()
+    };
+    let (s, _) = session(config, signal);
+    assert!(s.info().counts_assumed);
+    assert_eq!(s.info().counts_per_force, 1_000_000);
+}

@@ -1,0 +1,298 @@
+//! `pegctl learn …`: fit, predict, score and DTW from CSV files.
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use clap::Subcommand;
+use shared::frames::{Tip, Wrench};
+use shared::gmr::{CELL_CAPACITY, JointGaussian};
+
+use super::csv::{self, Table};
+use super::gmm::{self, EmOptions, FitOptions, Regression64};
+use super::{JOINT_CHANNELS, VELOCITY_CHANNELS, WRENCH_CHANNELS, dtw};
+use crate::model::ModelFile;
+
+type CliResult = Result<ExitCode, Box<dyn std::error::Error>>;
+
+/// Learning from demonstrations.
+#[derive(Subcommand, Debug)]
+pub enum LearnCommand {
+    /// Fit a Gaussian mixture to joint samples and write a model file.
+    ///
+    /// The CSV has columns Fx,Fy,Fz,Mx,My,Mz,vx,vy,wx,wy (tip wrench in N and N·m,
+    /// corrective velocity in m/s and rad/s).
+    Fit {
+        /// The samples.
+        samples: PathBuf,
+        /// The model file to write.
+        #[arg(long)]
+        out: PathBuf,
+        /// Components K (at most the cell's evaluator capacity, 16).
+        #[arg(long, default_value_t = 15, value_parser = clap::value_parser!(u16).range(1..=CELL_CAPACITY as i64))]
+        components: u16,
+        /// Choose K by BIC over MIN..MAX (inclusive) instead of --components.
+        #[arg(long, value_name = "MIN..MAX", value_parser = parse_k_range)]
+        bic: Option<(usize, usize)>,
+        /// Seed of the K-means++ initialisation.
+        #[arg(long, default_value_t = FitOptions::default().seed)]
+        seed: u64,
+        /// Independent K-means++ seedings.
+        #[arg(long, default_value_t = FitOptions::default().kmeans_restarts)]
+        restarts: usize,
+        /// EM iteration cap.
+        #[arg(long, default_value_t = EmOptions::default().max_iter)]
+        max_iter: usize,
+        /// Convergence threshold on the change of mean log-likelihood per sample.
+        #[arg(long, default_value_t = EmOptions::default().tol)]
+        tol: f64,
+        /// Added to every covariance diagonal, in standardised units.
+        #[arg(long, default_value_t = EmOptions::default().reg_covar)]
+        reg_covar: f64,
+        /// Threads (default: all cores).
+        #[arg(long, default_value_t = gmm::default_threads())]
+        threads: usize,
+    },
+    /// Corrective velocities for tip wrenches through a model (CSV in, CSV out).
+    ///
+    /// Input columns Fx,Fy,Fz,Mx,My,Mz; output columns vx,vy,wx,wy.
+    Predict {
+        /// The model file.
+        model: PathBuf,
+        /// The wrenches.
+        wrenches: PathBuf,
+        /// Where to write the velocities (default: standard output).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Use the f64 reference path instead of the cell's f32 evaluator.
+        #[arg(long = "f64")]
+        use_f64: bool,
+    },
+    /// Mean log-likelihood per sample of joint samples under a model.
+    Score {
+        /// The model file.
+        model: PathBuf,
+        /// The samples (columns as for `fit`).
+        samples: PathBuf,
+    },
+    /// Dynamic Time Warping of two sequences with the same columns: prints the cost
+    /// (sqrt of the summed squared distances along the path) and the path.
+    Dtw {
+        /// The first sequence.
+        a: PathBuf,
+        /// The second sequence.
+        b: PathBuf,
+        /// Sakoe–Chiba band half-width in samples (default: exact DTW).
+        #[arg(long)]
+        band: Option<usize>,
+        /// Standardise every channel (pooled over both sequences) first.
+        #[arg(long)]
+        standardise: bool,
+    },
+}
+
+fn parse_k_range(s: &str) -> Result<(usize, usize), String> {
+    let (lo, hi) = s
+        .split_once("..")
+        .ok_or_else(|| format!("{s:?}: expected MIN..MAX, e.g. 5..16"))?;
+    let parse = |t: &str| t.trim().parse::<usize>().map_err(|e| format!("{t:?}: {e}"));
+    let (lo, hi) = (parse(lo)?, parse(hi)?);
+    if lo == 0 || lo > hi || hi > CELL_CAPACITY {
+        return Err(format!(
+            "{s:?}: need 1 ≤ MIN ≤ MAX ≤ {CELL_CAPACITY} (the cell's evaluator capacity)"
+        ));
+    }
+    Ok((lo, hi))
+}
+
+fn read_samples(path: &Path) -> Result<Vec<gmm::Sample>, csv::CsvError> {
+    Table::read(path)?.select(&JOINT_CHANNELS)
+}
+
+fn load_model(path: &Path) -> Result<ModelFile, Box<dyn std::error::Error>> {
+    let file = ModelFile::load(path)?;
+    // Only models the cell can run are used here.
+    file.compile(path)?;
+    Ok(file)
+}
+
+/// Runs one `pegctl learn` command.
+pub fn run(cmd: LearnCommand) -> CliResult {
+    match cmd {
+        LearnCommand::Fit {
+            samples,
+            out,
+            components,
+            bic,
+            seed,
+            restarts,
+            max_iter,
+            tol,
+            reg_covar,
+            threads,
+        } => {
+            let options = FitOptions {
+                components: components.into(),
+                seed,
+                kmeans_restarts: restarts,
+                em: EmOptions {
+                    max_iter,
+                    tol,
+                    reg_covar,
+                    threads: threads.max(1),
+                },
+            };
+            fit(&samples, &out, &options, bic)
+        }
+        LearnCommand::Predict {
+            model,
+            wrenches,
+            out,
+            use_f64,
+        } => predict(&model, &wrenches, out.as_deref(), use_f64),
+        LearnCommand::Score { model, samples } => {
+            let file = load_model(&model)?;
+            let data = read_samples(&samples)?;
+            let ll = gmm::mean_log_likelihood(&file.mixture, &data, gmm::default_threads())?;
+            println!("{ll}");
+            Ok(ExitCode::SUCCESS)
+        }
+        LearnCommand::Dtw {
+            a,
+            b,
+            band,
+            standardise,
+        } => {
+            let (ta, tb) = (Table::read(&a)?, Table::read(&b)?);
+            if ta.columns != tb.columns {
+                return Err(format!(
+                    "{} and {} have different columns ({:?} vs {:?})",
+                    a.display(),
+                    b.display(),
+                    ta.columns,
+                    tb.columns
+                )
+                .into());
+            }
+            let dim = ta.columns.len();
+            let (mut sa, mut sb) = (ta.flat(), tb.flat());
+            if standardise {
+                let mut s = dtw::standardise(&[&sa, &sb], dim)?.into_iter();
+                (sa, sb) = (s.next().unwrap_or_default(), s.next().unwrap_or_default());
+            }
+            let alignment = dtw::dtw(&sa, &sb, dim, band)?;
+            println!("cost,{}", alignment.cost);
+            println!("i,j");
+            for (i, j) in alignment.path {
+                println!("{i},{j}");
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+    }
+}
+
+fn fit(samples: &Path, out: &Path, options: &FitOptions, bic: Option<(usize, usize)>) -> CliResult {
+    let data = read_samples(samples)?;
+    let (result, chosen) = match bic {
+        None => (gmm::fit(&data, options)?, String::new()),
+        Some((lo, hi)) => {
+            let choice = gmm::choose_components(&data, lo..=hi, options)?;
+            for (k, score) in &choice.scores {
+                match score {
+                    Ok(b) => println!("K = {k:2}: BIC {b:.1}"),
+                    Err(e) => println!("K = {k:2}: not fitted: {e}"),
+                }
+            }
+            (choice.best, format!(", K chosen by BIC over {lo}..{hi}"))
+        }
+    };
+    let k = result.mixture.len();
+    let iterations = result.history.len();
+    if !result.converged {
+        eprintln!(
+            "warning: EM did not converge within {} iterations (tol {})",
+            options.em.max_iter, options.em.tol
+        );
+    }
+    println!(
+        "K = {k}: mean log-likelihood {:.6} per sample after {iterations} EM iterations ({}){chosen}",
+        result.mean_log_likelihood,
+        if result.converged {
+            "converged"
+        } else {
+            "NOT converged"
+        },
+    );
+    let provenance = format!(
+        "learned: pegctl learn fit {} ({} samples) K={k}{chosen} seed={} restarts={} max_iter={} tol={} reg_covar={}; {iterations} iterations, {}; mean log-likelihood {}",
+        samples.display(),
+        data.len(),
+        options.seed,
+        options.kmeans_restarts,
+        options.em.max_iter,
+        options.em.tol,
+        options.em.reg_covar,
+        if result.converged {
+            "converged"
+        } else {
+            "not converged"
+        },
+        result.mean_log_likelihood
+    );
+    let file = ModelFile::new(provenance, result.mixture);
+    // Never write a model the cell cannot run.
+    file.compile(out)?;
+    file.save(out)?;
+    println!("wrote {}", out.display());
+    Ok(ExitCode::SUCCESS)
+}
+
+fn predict(model: &Path, wrenches: &Path, out: Option<&Path>, use_f64: bool) -> CliResult {
+    let file = load_model(model)?;
+    let table = Table::read(wrenches)?;
+    let inputs = table.select(&WRENCH_CHANNELS)?;
+    // Data line i is file line i + 2 (after the header) when there are no blank lines;
+    // errors name the sample index, which is unambiguous.
+    let velocities = if use_f64 {
+        predict_f64(&file.mixture, &inputs)?
+    } else {
+        let gmr = file.compile(model)?;
+        inputs
+            .iter()
+            .enumerate()
+            .map(|(i, w)| {
+                let wrench: Wrench<Tip> = Wrench::from_array(w.map(|x| x as f32));
+                gmr.evaluate(&wrench)
+                    .map(|v| v.map(f64::from))
+                    .map_err(|e| format!("{}: sample {}: {e:?}", wrenches.display(), i + 1))
+            })
+            .collect::<Result<Vec<_>, _>>()?
+    };
+    csv::write(out, &VELOCITY_CHANNELS, &velocities)?;
+    Ok(ExitCode::SUCCESS)
+}
+
+fn predict_f64(
+    mixture: &[JointGaussian],
+    inputs: &[[f64; 6]],
+) -> Result<Vec<[f64; 4]>, gmm::FitError> {
+    let regression = Regression64::new(mixture)?;
+    inputs
+        .iter()
+        .enumerate()
+        .map(|(i, w)| regression.predict(w, i + 1))
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn k_ranges_parse_within_the_cell_capacity() {
+        assert_eq!(parse_k_range("5..16"), Ok((5, 16)));
+        assert!(parse_k_range("0..3").is_err());
+        assert!(parse_k_range("3..17").is_err());
+        assert!(parse_k_range("9..3").is_err());
+        assert!(parse_k_range("9").is_err());
+    }
+}

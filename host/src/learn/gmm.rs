@@ -1,0 +1,1095 @@
+//! The fit (paper §III-A, eq. 2): a full-covariance Gaussian mixture over the 10-D
+//! joint `(w, ẋ_c)`, in f64, by EM from a K-means++ initialisation.
+//!
+//! The numerics follow scikit-learn's `GaussianMixture`, which the bench checks
+//! against (`cargo bench -p host --bench learn`):
+//!
+//! - each component is held by the inverse of its covariance's Cholesky factor,
+//!   `W = L⁻¹`, so `ln N(x) = −½|W (x − μ)|² + ln det W − (D/2) ln 2π`;
+//! - responsibilities are computed in the log domain with the maximum subtracted
+//!   before exponentiating (log-sum-exp), so no distance under- or overflows them;
+//! - `reg_covar` (default 1e-6) is added to every covariance diagonal;
+//! - EM stops when the mean log-likelihood per sample changes by less than `tol`
+//!   (default 1e-3), or after `max_iter` iterations (then `converged` is false).
+//!
+//! One EM iteration is one pass over the data: the E-step of the current parameters
+//! and the sufficient statistics of the M-step are accumulated together, per thread
+//! over contiguous chunks (`std::thread::scope`), and summed in chunk order. Second
+//! moments are accumulated about the current means, which keeps them as accurate as
+//! scikit-learn's two-pass centred form. A responsibility below e^−69 (1e-30) is
+//! skipped: it is below the f64 resolution of every sum it would enter.
+//!
+//! [`fit`] standardises every channel first (zero mean, unit deviation over the
+//! data) and maps the mixture back to SI units exactly afterwards: in SI, a
+//! velocity variance of (1 mm/s)² = 1e-6 would be swamped by `reg_covar`.
+//!
+//! Degenerate data gives a typed [`FitError`], never a NaN model (docs/learning.md).
+#![allow(non_snake_case)]
+
+use nalgebra::{Cholesky, SMatrix};
+use rand::rngs::StdRng;
+use rand::{Rng, SeedableRng};
+use shared::gmr::{JOINT_DIM, JointGaussian, VELOCITY_DIM, WRENCH_DIM};
+
+use super::JOINT_CHANNELS;
+use super::kmeans::kmeans;
+
+/// Dimension of a sample (the joint `(w, ẋ_c)`).
+pub const D: usize = JOINT_DIM;
+/// One joint sample `[F_x F_y F_z M_x M_y M_z v_x v_y ω_x ω_y]`.
+pub type Sample = [f64; D];
+/// Packed size of a D×D lower triangle.
+const TRI: usize = D * (D + 1) / 2;
+/// ln(2π).
+const LN_2PI: f64 = 1.837_877_066_409_345_5;
+/// Log responsibilities below this (e^−69 ≈ 1e-30) are skipped (see the module docs).
+const LOG_NEGLIGIBLE: f64 = -69.0;
+/// Fewest samples a component must carry: a full D×D covariance from fewer is
+/// singular, i.e. shaped by `reg_covar` alone.
+pub const MIN_COMPONENT_MASS: f64 = (D + 1) as f64;
+/// Below this many samples per thread, threads cost more than they save.
+const MIN_CHUNK: usize = 2048;
+
+/// Why a mixture could not be fitted (or used).
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum FitError {
+    /// Too few samples for the requested components (each needs `D + 1 = 11`).
+    #[error("{samples} samples are too few: need at least {needed}")]
+    TooFewSamples {
+        /// Samples given.
+        samples: usize,
+        /// Samples needed.
+        needed: usize,
+    },
+    /// Fewer distinct points than components (duplicated samples).
+    #[error("only {distinct} distinct points for {components} components (duplicated samples)")]
+    TooFewDistinctPoints {
+        /// Distinct points found before seeding ran out.
+        distinct: usize,
+        /// Components requested.
+        components: usize,
+    },
+    /// A sample has a NaN or infinite value.
+    #[error("sample {sample} is not finite")]
+    NonFinite {
+        /// Index of the sample.
+        sample: usize,
+    },
+    /// A channel has the same value in every sample (a dead sensor channel or a wrong
+    /// column): it carries no information and its variance would be `reg_covar` alone.
+    #[error("channel {channel} is constant over all samples")]
+    ConstantChannel {
+        /// The channel's name.
+        channel: &'static str,
+    },
+    /// The number of components is zero.
+    #[error("at least one component is needed")]
+    NoComponents,
+    /// A component collapsed: it carries fewer than `D + 1` samples, or its covariance
+    /// is no wider than `reg_covar` in some direction (it sits on a subspace, e.g. on
+    /// duplicated points).
+    #[error(
+        "component {component} collapsed at iteration {iteration} (mass {mass:.3} samples, smallest variance {min_variance:.3e}); try fewer components or remove duplicated samples"
+    )]
+    Collapsed {
+        /// The component.
+        component: usize,
+        /// The EM iteration (0: the initialisation).
+        iteration: usize,
+        /// Its responsibility mass, in samples.
+        mass: f64,
+        /// Smallest eigenvalue of its data covariance (before `reg_covar`).
+        min_variance: f64,
+    },
+    /// A covariance is not positive definite (its Cholesky factorisation failed).
+    #[error("component {component} has a covariance that is not positive definite")]
+    NotPositiveDefinite {
+        /// The component.
+        component: usize,
+    },
+    /// A mixture given to score, predict or sample from has no components or a
+    /// non-finite or non-positive parameter.
+    #[error("invalid mixture: component {component} is not usable")]
+    InvalidMixture {
+        /// The component.
+        component: usize,
+    },
+    /// Every input of a regression is so far from every component that the
+    /// responsibilities are undefined.
+    #[error("input {sample} is too far from every component")]
+    OutOfRange {
+        /// The input.
+        sample: usize,
+    },
+}
+
+/// EM settings (scikit-learn's names and defaults).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct EmOptions {
+    /// Iteration cap.
+    pub max_iter: usize,
+    /// Convergence threshold on the change of the mean log-likelihood per sample.
+    pub tol: f64,
+    /// Added to every covariance diagonal.
+    pub reg_covar: f64,
+    /// Threads to use (at least 1).
+    pub threads: usize,
+}
+
+impl Default for EmOptions {
+    fn default() -> Self {
+        Self {
+            max_iter: 100,
+            tol: 1e-3,
+            reg_covar: 1e-6,
+            threads: default_threads(),
+        }
+    }
+}
+
+/// All cores the machine offers (2 on the reference machine).
+pub fn default_threads() -> usize {
+    std::thread::available_parallelism().map_or(1, |n| n.get())
+}
+
+/// Settings for a whole fit: K, the initialisation and EM.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FitOptions {
+    /// Components K (the paper's 15; the cell's evaluator holds at most 16).
+    pub components: usize,
+    /// Seed of the K-means++ draws.
+    pub seed: u64,
+    /// Independent K-means++ seedings; EM starts from the one of lowest inertia (and
+    /// from the next ones, in order, if a component collapses).
+    pub kmeans_restarts: usize,
+    /// EM settings.
+    pub em: EmOptions,
+}
+
+impl Default for FitOptions {
+    fn default() -> Self {
+        Self {
+            components: 15,
+            seed: 1,
+            kmeans_restarts: 4,
+            em: EmOptions::default(),
+        }
+    }
+}
+
+/// The result of EM.
+#[derive(Clone, Debug, PartialEq)]
+pub struct EmResult {
+    /// The fitted mixture.
+    pub mixture: Vec<JointGaussian>,
+    /// Mean log-likelihood per sample of the parameters each iteration started from
+    /// (EM guarantees it never decreases).
+    pub history: Vec<f64>,
+    /// Whether the change fell below `tol` before `max_iter`.
+    pub converged: bool,
+}
+
+/// A fitted model in SI units.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Fit {
+    /// The mixture, in SI units, in `shared::gmr`'s channel order.
+    pub mixture: Vec<JointGaussian>,
+    /// Mean log-likelihood per sample of the final mixture, SI units.
+    pub mean_log_likelihood: f64,
+    /// EM's history, SI units (see [`EmResult::history`]).
+    pub history: Vec<f64>,
+    /// Whether EM converged.
+    pub converged: bool,
+    /// Index (by inertia) of the K-means restart EM finally started from.
+    pub start: usize,
+}
+
+/// Runs `f` over contiguous chunks of `data` on up to `threads` scoped threads and
+/// returns the results in chunk order (so sums over them are deterministic).
+pub(crate) fn in_parallel<T: Send>(
+    data: &[Sample],
+    threads: usize,
+    f: impl Fn(&[Sample]) -> T + Sync,
+) -> Vec<T> {
+    let threads = threads.clamp(1, (data.len() / MIN_CHUNK).max(1));
+    if threads == 1 {
+        return vec![f(data)];
+    }
+    let chunk = data.len().div_ceil(threads);
+    std::thread::scope(|s| {
+        let handles: Vec<_> = data.chunks(chunk).map(|c| s.spawn(|| f(c))).collect();
+        handles
+            .into_iter()
+            .map(|h| h.join().unwrap_or_else(|e| std::panic::resume_unwind(e)))
+            .collect()
+    })
+}
+
+/// One component ready for the E-step.
+struct Prepared {
+    mean: Sample,
+    /// `W = L⁻¹`, lower triangle packed row by row.
+    whiten: [f64; TRI],
+    /// `ln α + ln det W − (D/2) ln 2π`.
+    log_norm: f64,
+}
+
+fn covariance_matrix(g: &JointGaussian) -> SMatrix<f64, D, D> {
+    SMatrix::from_fn(|r, c| g.covariance[r][c])
+}
+
+fn prepare(mixture: &[JointGaussian]) -> Result<Vec<Prepared>, FitError> {
+    let total: f64 = mixture.iter().map(|g| g.weight).sum();
+    mixture
+        .iter()
+        .enumerate()
+        .map(|(k, g)| {
+            let finite = g.weight.is_finite()
+                && g.mean
+                    .iter()
+                    .chain(g.covariance.iter().flatten())
+                    .all(|x| x.is_finite());
+            if !finite || g.weight <= 0.0 {
+                return Err(FitError::InvalidMixture { component: k });
+            }
+            let chol = Cholesky::new(covariance_matrix(g))
+                .ok_or(FitError::NotPositiveDefinite { component: k })?;
+            let w = chol
+                .l()
+                .solve_lower_triangular(&SMatrix::<f64, D, D>::identity())
+                .ok_or(FitError::NotPositiveDefinite { component: k })?;
+            let mut whiten = [0.0; TRI];
+            let mut t = 0;
+            for r in 0..D {
+                for c in 0..=r {
+                    whiten[t] = w[(r, c)];
+                    t += 1;
+                }
+            }
+            let log_det_w: f64 = (0..D).map(|j| w[(j, j)].ln()).sum();
+            Ok(Prepared {
+                mean: g.mean,
+                whiten,
+                log_norm: (g.weight / total).ln() + log_det_w - 0.5 * D as f64 * LN_2PI,
+            })
+        })
+        .collect()
+}
+
+/// One component's M-step statistics about a reference point `c` (its current mean).
+#[derive(Clone)]
+struct Moments {
+    /// `Σ_n r_n`.
+    mass: f64,
+    /// `Σ_n r_n (x_n − c)`.
+    first: Sample,
+    /// `Σ_n r_n (x_n − c)(x_n − c)ᵀ`, lower triangle packed.
+    second: [f64; TRI],
+}
+
+impl Moments {
+    const ZERO: Self = Self {
+        mass: 0.0,
+        first: [0.0; D],
+        second: [0.0; TRI],
+    };
+
+    fn add(&mut self, r: f64, d: &Sample) {
+        self.mass += r;
+        let mut t = 0;
+        for a in 0..D {
+            let rd = r * d[a];
+            self.first[a] += rd;
+            for db in &d[..=a] {
+                self.second[t] += rd * db;
+                t += 1;
+            }
+        }
+    }
+
+    fn merge(&mut self, other: &Self) {
+        self.mass += other.mass;
+        for (a, b) in self.first.iter_mut().zip(&other.first) {
+            *a += b;
+        }
+        for (a, b) in self.second.iter_mut().zip(&other.second) {
+            *a += b;
+        }
+    }
+}
+
+/// The per-chunk result of one pass: the log-likelihood sum and, when asked, each
+/// component's moments about its current mean.
+struct Pass {
+    log_likelihood: f64,
+    moments: Vec<Moments>,
+}
+
+fn pass_chunk(data: &[Sample], comps: &[Prepared], statistics: bool) -> Pass {
+    let k_count = comps.len();
+    let stats = if statistics { k_count } else { 0 };
+    let mut out = Pass {
+        log_likelihood: 0.0,
+        moments: vec![Moments::ZERO; stats],
+    };
+    let mut offsets = vec![[0.0; D]; k_count];
+    let mut log_p = vec![0.0; k_count];
+    for x in data {
+        for ((c, d), lp) in comps.iter().zip(&mut offsets).zip(&mut log_p) {
+            for j in 0..D {
+                d[j] = x[j] - c.mean[j];
+            }
+            let mut q = 0.0;
+            let mut t = 0;
+            for r in 0..D {
+                let mut z = 0.0;
+                for dc in &d[..=r] {
+                    z += c.whiten[t] * dc;
+                    t += 1;
+                }
+                q += z * z;
+            }
+            *lp = c.log_norm - 0.5 * q;
+        }
+        let max = log_p.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        let sum: f64 = log_p
+            .iter()
+            .filter(|&&l| l - max > LOG_NEGLIGIBLE)
+            .map(|l| (l - max).exp())
+            .sum();
+        let lse = max + sum.ln();
+        out.log_likelihood += lse;
+        if !statistics {
+            continue;
+        }
+        for k in 0..k_count {
+            let log_r = log_p[k] - lse;
+            if log_r <= LOG_NEGLIGIBLE {
+                continue;
+            }
+            out.moments[k].add(log_r.exp(), &offsets[k]);
+        }
+    }
+    out
+}
+
+/// One pass over all data, in parallel, summed in chunk order.
+fn pass(data: &[Sample], comps: &[Prepared], statistics: bool, threads: usize) -> Pass {
+    let parts = in_parallel(data, threads, |chunk| pass_chunk(chunk, comps, statistics));
+    let mut parts = parts.into_iter();
+    let mut total = parts
+        .next()
+        .unwrap_or_else(|| pass_chunk(&[], comps, statistics));
+    for p in parts {
+        total.log_likelihood += p.log_likelihood;
+        for (m, o) in total.moments.iter_mut().zip(&p.moments) {
+            m.merge(o);
+        }
+    }
+    total
+}
+
+/// The new component from its moments about its old mean, or a collapse (too little
+/// mass, or a data covariance no wider than `reg_covar`).
+fn component_from_moments(
+    (k, iteration): (usize, usize),
+    old_mean: &Sample,
+    moments: &Moments,
+    reg_covar: f64,
+    total_mass: f64,
+) -> Result<JointGaussian, FitError> {
+    let Moments {
+        mass,
+        first,
+        second,
+    } = *moments;
+    let collapsed = |min_variance| FitError::Collapsed {
+        component: k,
+        iteration,
+        mass,
+        min_variance,
+    };
+    if mass.is_nan() || mass < MIN_COMPONENT_MASS {
+        return Err(collapsed(f64::NAN));
+    }
+    let shift: Sample = core::array::from_fn(|j| first[j] / mass);
+    let mut cov = SMatrix::<f64, D, D>::zeros();
+    let mut t = 0;
+    for a in 0..D {
+        for b in 0..=a {
+            let v = second[t] / mass - shift[a] * shift[b];
+            cov[(a, b)] = v;
+            cov[(b, a)] = v;
+            t += 1;
+        }
+    }
+    let min_variance = cov.symmetric_eigenvalues().min();
+    if min_variance.is_nan() || min_variance <= reg_covar {
+        return Err(collapsed(min_variance));
+    }
+    for j in 0..D {
+        cov[(j, j)] += reg_covar;
+    }
+    Ok(JointGaussian {
+        weight: mass / total_mass,
+        mean: core::array::from_fn(|j| old_mean[j] + shift[j]),
+        covariance: core::array::from_fn(|r| core::array::from_fn(|c| cov[(r, c)])),
+    })
+}
+
+fn m_step(
+    mixture: &[JointGaussian],
+    stats: &Pass,
+    reg_covar: f64,
+    iteration: usize,
+) -> Result<Vec<JointGaussian>, FitError> {
+    let total: f64 = stats.moments.iter().map(|m| m.mass).sum();
+    mixture
+        .iter()
+        .zip(&stats.moments)
+        .enumerate()
+        .map(|(k, (g, m))| component_from_moments((k, iteration), &g.mean, m, reg_covar, total))
+        .collect()
+}
+
+fn check_finite(data: &[Sample]) -> Result<(), FitError> {
+    match data.iter().position(|x| !x.iter().all(|v| v.is_finite())) {
+        Some(sample) => Err(FitError::NonFinite { sample }),
+        None => Ok(()),
+    }
+}
+
+/// EM from the initial mixture `init` (weights need not be normalised).
+pub fn em(
+    data: &[Sample],
+    init: Vec<JointGaussian>,
+    options: &EmOptions,
+) -> Result<EmResult, FitError> {
+    if init.is_empty() {
+        return Err(FitError::NoComponents);
+    }
+    check_finite(data)?;
+    let needed = init.len() * (D + 1);
+    if data.len() < needed {
+        return Err(FitError::TooFewSamples {
+            samples: data.len(),
+            needed,
+        });
+    }
+    let mut mixture = init;
+    let mut history = Vec::new();
+    let mut previous = f64::NEG_INFINITY;
+    for iteration in 1..=options.max_iter {
+        let comps = prepare(&mixture)?;
+        let stats = pass(data, &comps, true, options.threads);
+        let mean = stats.log_likelihood / data.len() as f64;
+        history.push(mean);
+        mixture = m_step(&mixture, &stats, options.reg_covar, iteration)?;
+        if (mean - previous).abs() < options.tol {
+            return Ok(EmResult {
+                mixture,
+                history,
+                converged: true,
+            });
+        }
+        previous = mean;
+    }
+    Ok(EmResult {
+        mixture,
+        history,
+        converged: false,
+    })
+}
+
+/// Mean log-likelihood per sample of `data` under `mixture`.
+pub fn mean_log_likelihood(
+    mixture: &[JointGaussian],
+    data: &[Sample],
+    threads: usize,
+) -> Result<f64, FitError> {
+    if mixture.is_empty() {
+        return Err(FitError::NoComponents);
+    }
+    if data.is_empty() {
+        return Err(FitError::TooFewSamples {
+            samples: 0,
+            needed: 1,
+        });
+    }
+    check_finite(data)?;
+    let comps = prepare(mixture)?;
+    Ok(pass(data, &comps, false, threads).log_likelihood / data.len() as f64)
+}
+
+/// The initial mixture from a hard clustering: each cluster's share, mean and
+/// covariance (plus `reg_covar`), as scikit-learn initialises from K-means labels.
+pub fn mixture_from_labels(
+    data: &[Sample],
+    labels: &[usize],
+    k: usize,
+    reg_covar: f64,
+) -> Result<Vec<JointGaussian>, FitError> {
+    let mut mass = vec![0.0f64; k];
+    let mut sum = vec![[0.0; D]; k];
+    for (x, &l) in data.iter().zip(labels) {
+        mass[l] += 1.0;
+        for j in 0..D {
+            sum[l][j] += x[j];
+        }
+    }
+    let origin: Vec<Sample> = (0..k)
+        .map(|c| core::array::from_fn(|j| sum[c][j] / mass[c].max(1.0)))
+        .collect();
+    let mut moments = vec![Moments::ZERO; k];
+    for (x, &l) in data.iter().zip(labels) {
+        moments[l].add(1.0, &core::array::from_fn(|j| x[j] - origin[l][j]));
+    }
+    let total = data.len() as f64;
+    (0..k)
+        .map(|c| component_from_moments((c, 0), &origin[c], &moments[c], reg_covar, total))
+        .collect()
+}
+
+/// Per-channel mean and deviation, for fitting on unit-free data.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Standardiser {
+    /// Channel means.
+    pub mean: Sample,
+    /// Channel standard deviations (all positive).
+    pub scale: Sample,
+}
+
+impl Standardiser {
+    /// Measures the data; a constant channel is an error.
+    pub fn measure(data: &[Sample]) -> Result<Self, FitError> {
+        check_finite(data)?;
+        let n = data.len() as f64;
+        let mean: Sample = core::array::from_fn(|j| data.iter().map(|x| x[j]).sum::<f64>() / n);
+        let mut scale = [0.0; D];
+        for (j, s) in scale.iter_mut().enumerate() {
+            let var = data.iter().map(|x| (x[j] - mean[j]).powi(2)).sum::<f64>() / n;
+            // Numerically constant: variation below f64 resolution of the values.
+            if var == 0.0 || var.sqrt() <= 1e-12 * mean[j].abs() {
+                return Err(FitError::ConstantChannel {
+                    channel: JOINT_CHANNELS[j],
+                });
+            }
+            *s = var.sqrt();
+        }
+        Ok(Self { mean, scale })
+    }
+
+    /// The data in standard units.
+    pub fn apply(&self, data: &[Sample]) -> Vec<Sample> {
+        data.iter()
+            .map(|x| core::array::from_fn(|j| (x[j] - self.mean[j]) / self.scale[j]))
+            .collect()
+    }
+
+    /// A mixture fitted in standard units, in the original units (exact: an affine
+    /// map of a Gaussian is Gaussian).
+    pub fn restore(&self, mixture: &[JointGaussian]) -> Vec<JointGaussian> {
+        mixture
+            .iter()
+            .map(|g| JointGaussian {
+                weight: g.weight,
+                mean: core::array::from_fn(|j| self.mean[j] + self.scale[j] * g.mean[j]),
+                covariance: core::array::from_fn(|r| {
+                    core::array::from_fn(|c| self.scale[r] * g.covariance[r][c] * self.scale[c])
+                }),
+            })
+            .collect()
+    }
+
+    /// What standardising adds to a log-density: `Σ ln scale`.
+    pub fn log_jacobian(&self) -> f64 {
+        self.scale.iter().map(|s| s.ln()).sum()
+    }
+}
+
+/// Fits a K-component mixture to SI samples: standardise, K-means++ (several
+/// restarts), EM, back to SI.
+pub fn fit(data: &[Sample], options: &FitOptions) -> Result<Fit, FitError> {
+    let k = options.components;
+    if k == 0 {
+        return Err(FitError::NoComponents);
+    }
+    check_finite(data)?;
+    let needed = k * (D + 1);
+    if data.len() < needed {
+        return Err(FitError::TooFewSamples {
+            samples: data.len(),
+            needed,
+        });
+    }
+    let standard = Standardiser::measure(data)?;
+    let z = standard.apply(data);
+    let mut rng = StdRng::seed_from_u64(options.seed);
+    let starts = kmeans(&z, k, options.kmeans_restarts, &mut rng, options.em.threads)?;
+    let mut last_error = FitError::NoComponents;
+    for (start, clustering) in starts.iter().enumerate() {
+        let run = mixture_from_labels(&z, &clustering.labels, k, options.em.reg_covar)
+            .and_then(|init| em(&z, init, &options.em));
+        match run {
+            Ok(result) => {
+                let jac = standard.log_jacobian();
+                let final_ll = mean_log_likelihood(&result.mixture, &z, options.em.threads)?;
+                return Ok(Fit {
+                    mixture: standard.restore(&result.mixture),
+                    mean_log_likelihood: final_ll - jac,
+                    history: result.history.iter().map(|l| l - jac).collect(),
+                    converged: result.converged,
+                    start,
+                });
+            }
+            Err(e @ (FitError::Collapsed { .. } | FitError::NotPositiveDefinite { .. })) => {
+                last_error = e;
+            }
+            Err(e) => return Err(e),
+        }
+    }
+    Err(last_error)
+}
+
+/// Free parameters of a K-component full-covariance mixture in D dimensions.
+pub fn parameter_count(k: usize) -> usize {
+    k * (D + D * (D + 1) / 2) + k - 1
+}
+
+/// Bayesian information criterion: `−2 n ℓ̄ + p ln n` (lower is better).
+pub fn bic(mean_log_likelihood: f64, samples: usize, k: usize) -> f64 {
+    let n = samples as f64;
+    -2.0 * n * mean_log_likelihood + parameter_count(k) as f64 * n.ln()
+}
+
+/// The outcome of choosing K by BIC.
+#[derive(Clone, Debug, PartialEq)]
+pub struct BicChoice {
+    /// `(K, BIC)` for every K tried, or `(K, error)` where the fit failed.
+    pub scores: Vec<(usize, Result<f64, FitError>)>,
+    /// The fit of lowest BIC.
+    pub best: Fit,
+}
+
+/// Fits every K in `ks` and keeps the one of lowest BIC. K values whose fit fails
+/// (e.g. too many components for the data: a collapse) are reported and skipped.
+pub fn choose_components(
+    data: &[Sample],
+    ks: std::ops::RangeInclusive<usize>,
+    options: &FitOptions,
+) -> Result<BicChoice, FitError> {
+    let mut scores = Vec::new();
+    let mut best: Option<(f64, Fit)> = None;
+    let mut first_error = None;
+    for k in ks {
+        match fit(
+            data,
+            &FitOptions {
+                components: k,
+                ..*options
+            },
+        ) {
+            Ok(f) => {
+                let b = bic(f.mean_log_likelihood, data.len(), k);
+                scores.push((k, Ok(b)));
+                if best.as_ref().is_none_or(|(bb, _)| b < *bb) {
+                    best = Some((b, f));
+                }
+            }
+            Err(e) => {
+                first_error.get_or_insert(e.clone());
+                scores.push((k, Err(e)));
+            }
+        }
+    }
+    match best {
+        Some((_, best)) => Ok(BicChoice { scores, best }),
+        None => Err(first_error.unwrap_or(FitError::NoComponents)),
+    }
+}
+
+/// `n` samples drawn from a mixture (the simulated demonstrator's and the tests'
+/// ground truth). Normal deviates by Box–Muller.
+pub fn sample_mixture(
+    mixture: &[JointGaussian],
+    n: usize,
+    rng: &mut impl Rng,
+) -> Result<Vec<Sample>, FitError> {
+    // Validates every component the way scoring does.
+    prepare(mixture)?;
+    let factors: Vec<SMatrix<f64, D, D>> = mixture
+        .iter()
+        .enumerate()
+        .map(|(k, g)| {
+            Cholesky::new(covariance_matrix(g))
+                .map(|c| c.l())
+                .ok_or(FitError::NotPositiveDefinite { component: k })
+        })
+        .collect::<Result<_, _>>()?;
+    let total: f64 = mixture.iter().map(|g| g.weight).sum();
+    let mut out = Vec::with_capacity(n);
+    for _ in 0..n {
+        let mut u = rng.random_range(0.0..total);
+        let k = mixture
+            .iter()
+            .position(|g| {
+                u -= g.weight;
+                u < 0.0
+            })
+            .unwrap_or(mixture.len() - 1);
+        let z = SMatrix::<f64, D, 1>::from_fn(|_, _| {
+            let a: f64 = 1.0 - rng.random::<f64>(); // (0, 1]: its log is finite
+            let b: f64 = rng.random();
+            (-2.0 * a.ln()).sqrt() * (std::f64::consts::TAU * b).cos()
+        });
+        let x = factors[k] * z;
+        out.push(core::array::from_fn(|j| mixture[k].mean[j] + x[j]));
+    }
+    Ok(out)
+}
+
+/// The f64 GMR conditional mean `E[ẋ | w]` (eqs. 5–8), the reference path of
+/// `pegctl learn predict --f64`.
+pub struct Regression64 {
+    parts: Vec<RegressionPart>,
+}
+
+struct RegressionPart {
+    mean_w: [f64; WRENCH_DIM],
+    mean_v: [f64; VELOCITY_DIM],
+    /// `L_w⁻¹`.
+    whiten: SMatrix<f64, WRENCH_DIM, WRENCH_DIM>,
+    /// `ln α − ½ ln det(2π Σ_w)`.
+    log_norm: f64,
+    /// `A = Σ_ẋw Σ_w⁻¹`.
+    gain: SMatrix<f64, VELOCITY_DIM, WRENCH_DIM>,
+}
+
+impl Regression64 {
+    /// Prepares the conditional of every component.
+    pub fn new(mixture: &[JointGaussian]) -> Result<Self, FitError> {
+        if mixture.is_empty() {
+            return Err(FitError::NoComponents);
+        }
+        let total: f64 = mixture.iter().map(|g| g.weight).sum();
+        let parts = mixture
+            .iter()
+            .enumerate()
+            .map(|(k, g)| {
+                let bad = FitError::InvalidMixture { component: k };
+                let cov = covariance_matrix(g);
+                if g.weight.is_nan()
+                    || g.weight <= 0.0
+                    || !cov.iter().chain(&g.mean).all(|x| x.is_finite())
+                {
+                    return Err(bad);
+                }
+                let sigma_w = cov.fixed_view::<WRENCH_DIM, WRENCH_DIM>(0, 0).into_owned();
+                let sigma_vw = cov
+                    .fixed_view::<VELOCITY_DIM, WRENCH_DIM>(WRENCH_DIM, 0)
+                    .into_owned();
+                let chol =
+                    Cholesky::new(sigma_w).ok_or(FitError::NotPositiveDefinite { component: k })?;
+                let whiten = chol
+                    .l()
+                    .solve_lower_triangular(&SMatrix::identity())
+                    .ok_or(FitError::NotPositiveDefinite { component: k })?;
+                let log_det: f64 =
+                    2.0 * (0..WRENCH_DIM).map(|j| chol.l()[(j, j)].ln()).sum::<f64>();
+                Ok(RegressionPart {
+                    mean_w: core::array::from_fn(|j| g.mean[j]),
+                    mean_v: core::array::from_fn(|j| g.mean[WRENCH_DIM + j]),
+                    whiten,
+                    log_norm: (g.weight / total).ln()
+                        - 0.5 * (WRENCH_DIM as f64 * LN_2PI + log_det),
+                    gain: chol.solve(&sigma_vw.transpose()).transpose(),
+                })
+            })
+            .collect::<Result<_, _>>()?;
+        Ok(Self { parts })
+    }
+
+    /// `E[ẋ | w]` for one tip wrench; `sample` names the input in an error.
+    pub fn predict(
+        &self,
+        w: &[f64; WRENCH_DIM],
+        sample: usize,
+    ) -> Result<[f64; VELOCITY_DIM], FitError> {
+        if !w.iter().all(|x| x.is_finite()) {
+            return Err(FitError::NonFinite { sample });
+        }
+        let offsets: Vec<nalgebra::Vector6<f64>> = self
+            .parts
+            .iter()
+            .map(|p| nalgebra::Vector6::from_fn(|j, _| w[j] - p.mean_w[j]))
+            .collect();
+        let log_w: Vec<f64> = self
+            .parts
+            .iter()
+            .zip(&offsets)
+            .map(|(p, d)| p.log_norm - 0.5 * (p.whiten * d).norm_squared())
+            .collect();
+        let max = log_w.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        if !max.is_finite() {
+            return Err(FitError::OutOfRange { sample });
+        }
+        let h: Vec<f64> = log_w.iter().map(|l| (l - max).exp()).collect();
+        let sum: f64 = h.iter().sum();
+        let mut out = nalgebra::Vector4::zeros();
+        for ((p, d), hk) in self.parts.iter().zip(&offsets).zip(&h) {
+            out += (nalgebra::Vector4::from(p.mean_v) + p.gain * d) * (hk / sum);
+        }
+        Ok([out[0], out[1], out[2], out[3]])
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::{Matrix4, Matrix6, SMatrix};
+
+    type Mat = SMatrix<f64, D, D>;
+
+    /// Three well-separated components with random full covariances.
+    fn truth(rng: &mut StdRng) -> Vec<JointGaussian> {
+        let weights = [0.5, 0.3, 0.2];
+        (0..3)
+            .map(|k| {
+                let a = Mat::from_fn(|_, _| rng.random_range(-0.5..0.5));
+                let cov = a * a.transpose() + Mat::identity() * 0.2;
+                JointGaussian {
+                    weight: weights[k],
+                    mean: core::array::from_fn(|j| if j % 3 == k { 12.0 } else { 0.0 }),
+                    covariance: core::array::from_fn(|r| core::array::from_fn(|c| cov[(r, c)])),
+                }
+            })
+            .collect()
+    }
+
+    /// The log-density written out from the textbook formula (inverse and
+    /// determinant, no Cholesky, no log-sum-exp).
+    fn naive_mean_log_likelihood(mixture: &[JointGaussian], data: &[Sample]) -> f64 {
+        let parts: Vec<(f64, Mat, f64, Sample)> = mixture
+            .iter()
+            .map(|g| {
+                let c = covariance_matrix(g);
+                (g.weight, c.try_inverse().unwrap(), c.determinant(), g.mean)
+            })
+            .collect();
+        data.iter()
+            .map(|x| {
+                parts
+                    .iter()
+                    .map(|(w, inv, det, mean)| {
+                        let d = SMatrix::<f64, D, 1>::from_fn(|j, _| x[j] - mean[j]);
+                        let q = (d.transpose() * inv * d)[0];
+                        w * (-0.5 * q).exp()
+                            / ((2.0 * std::f64::consts::PI).powi(D as i32) * det).sqrt()
+                    })
+                    .sum::<f64>()
+                    .ln()
+            })
+            .sum::<f64>()
+            / data.len() as f64
+    }
+
+    fn options(k: usize) -> FitOptions {
+        FitOptions {
+            components: k,
+            seed: 3,
+            kmeans_restarts: 2,
+            em: EmOptions {
+                threads: 2,
+                ..EmOptions::default()
+            },
+        }
+    }
+
+    #[test]
+    fn log_likelihood_equals_the_textbook_density() {
+        let mut rng = StdRng::seed_from_u64(1);
+        let mixture = truth(&mut rng);
+        let data = sample_mixture(&mixture, 300, &mut rng).unwrap();
+        let ours = mean_log_likelihood(&mixture, &data, 1).unwrap();
+        let naive = naive_mean_log_likelihood(&mixture, &data);
+        assert!(
+            (ours - naive).abs() < 1e-10 * naive.abs(),
+            "{ours} vs {naive}"
+        );
+    }
+
+    #[test]
+    fn em_log_likelihood_never_decreases() {
+        let mut rng = StdRng::seed_from_u64(2);
+        let data = sample_mixture(&truth(&mut rng), 1200, &mut rng).unwrap();
+        // Overlapping start: K = 4 on three clusters, from a poor K-means (one restart).
+        let start = kmeans(&data, 4, 1, &mut rng, 1).unwrap();
+        for reg_covar in [0.0, 1e-6, 1e-2] {
+            let init = mixture_from_labels(&data, &start[0].labels, 4, reg_covar).unwrap();
+            let em_options = EmOptions {
+                max_iter: 40,
+                tol: 0.0,
+                reg_covar,
+                threads: 2,
+            };
+            let result = em(&data, init, &em_options).unwrap();
+            assert_eq!(result.history.len(), 40);
+            for (i, w) in result.history.windows(2).enumerate() {
+                assert!(
+                    w[1] >= w[0] - 1e-12 * w[0].abs(),
+                    "step {i}: {} → {}",
+                    w[0],
+                    w[1]
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn recovers_a_known_well_separated_mixture() {
+        let mut rng = StdRng::seed_from_u64(4);
+        let truth = truth(&mut rng);
+        let n = 3000;
+        let data = sample_mixture(&truth, n, &mut rng).unwrap();
+        let fit = fit(&data, &options(3)).unwrap();
+        assert!(fit.converged);
+        for t in &truth {
+            // The fitted component nearest to this true one.
+            let g = fit
+                .mixture
+                .iter()
+                .min_by(|a, b| {
+                    let d = |g: &JointGaussian| {
+                        g.mean
+                            .iter()
+                            .zip(&t.mean)
+                            .map(|(x, y)| (x - y).powi(2))
+                            .sum::<f64>()
+                    };
+                    d(a).total_cmp(&d(b))
+                })
+                .unwrap();
+            // Tolerances at about 4–5 standard errors for n_k = w·n samples:
+            // weight ±√(w(1−w)/n), mean ±σ/√n_k, covariance ±√(2/n_k)·σ_r σ_c.
+            let n_k = t.weight * n as f64;
+            assert!(
+                (g.weight - t.weight).abs() < 0.04,
+                "{} vs {}",
+                g.weight,
+                t.weight
+            );
+            for r in 0..D {
+                let s_r = t.covariance[r][r].sqrt();
+                assert!((g.mean[r] - t.mean[r]).abs() < 5.0 * s_r / n_k.sqrt());
+                for c in 0..D {
+                    let s_c = t.covariance[c][c].sqrt();
+                    let tol = 5.0 * (2.0 / n_k).sqrt() * s_r * s_c;
+                    let e = (g.covariance[r][c] - t.covariance[r][c]).abs();
+                    assert!(e < tol, "Σ[{r}][{c}] off by {e} (tolerance {tol})");
+                }
+            }
+        }
+        // The reported log-likelihood is the final mixture's, in SI units.
+        let naive = naive_mean_log_likelihood(&fit.mixture, &data);
+        assert!((fit.mean_log_likelihood - naive).abs() < 1e-9 * naive.abs());
+        // And the model compiles for the cell.
+        shared::gmr::CellGmr::compile(&fit.mixture).unwrap();
+    }
+
+    #[test]
+    fn one_and_two_threads_agree() {
+        let mut rng = StdRng::seed_from_u64(5);
+        let data = sample_mixture(&truth(&mut rng), 5000, &mut rng).unwrap();
+        let fit_with = |threads| {
+            let mut o = options(3);
+            o.em.threads = threads;
+            fit(&data, &o).unwrap()
+        };
+        let (one, two) = (fit_with(1), fit_with(2));
+        assert_eq!(one.history.len(), two.history.len());
+        let d = (one.mean_log_likelihood - two.mean_log_likelihood).abs();
+        assert!(d < 1e-12 * one.mean_log_likelihood.abs());
+    }
+
+    #[test]
+    fn bic_prefers_the_true_number_of_components() {
+        let mut rng = StdRng::seed_from_u64(6);
+        let data = sample_mixture(&truth(&mut rng), 1500, &mut rng).unwrap();
+        let choice = choose_components(&data, 1..=4, &options(1)).unwrap();
+        assert_eq!(choice.best.mixture.len(), 3, "{:?}", choice.scores);
+    }
+
+    #[test]
+    fn degenerate_data_gives_the_documented_errors() {
+        let mut rng = StdRng::seed_from_u64(7);
+        let data = sample_mixture(&truth(&mut rng), 400, &mut rng).unwrap();
+        // Too few samples for K: each component needs D + 1.
+        assert_eq!(
+            fit(&data[..50], &options(5)),
+            Err(FitError::TooFewSamples {
+                samples: 50,
+                needed: 55
+            })
+        );
+        assert_eq!(fit(&data, &options(0)), Err(FitError::NoComponents));
+        // A constant channel.
+        let mut constant = data.clone();
+        constant.iter_mut().for_each(|x| x[7] = 0.25);
+        assert_eq!(
+            fit(&constant, &options(3)),
+            Err(FitError::ConstantChannel { channel: "vy" })
+        );
+        // A NaN.
+        let mut nan = data.clone();
+        nan[17][2] = f64::NAN;
+        assert_eq!(
+            fit(&nan, &options(3)),
+            Err(FitError::NonFinite { sample: 17 })
+        );
+        // Duplicated samples: two distinct points cannot seed three components.
+        let two: Vec<Sample> = (0..100).map(|i| [(i % 2) as f64; D]).collect();
+        assert!(matches!(
+            fit(&two, &options(3)),
+            Err(FitError::TooFewDistinctPoints {
+                distinct: 2,
+                components: 3
+            })
+        ));
+        // A component collapsed onto 30 copies of one far point.
+        let mut spiked = data.clone();
+        spiked.extend(std::iter::repeat_n([60.0; D], 30));
+        match fit(&spiked, &options(4)) {
+            Err(FitError::Collapsed { min_variance, .. }) => assert!(min_variance <= 1e-6),
+            other => panic!("expected a collapse, got {other:?}"),
+        }
+    }
+
+    #[test]
+    fn f64_regression_of_one_damper_is_the_damper() {
+        // One component: E[ẋ | w] = μ_ẋ + A (w − μ_w) exactly.
+        let a = SMatrix::<f64, 4, 6>::from_fn(|r, c| (r as f64 + 1.0) * 0.01 - c as f64 * 0.003);
+        let mean_w = [1.0, -2.0, 5.0, 0.1, 0.0, -0.05];
+        let cov_w = Matrix6::from_fn(|r, c| if r == c { 2.0 } else { 0.3 });
+        let mean_v = [0.01, 0.02, -0.03, 0.0];
+        let g = JointGaussian::from_admittance(
+            1.0,
+            mean_w,
+            &cov_w,
+            &a,
+            mean_v,
+            &(Matrix4::identity() * 1e-4),
+        );
+        let reg = Regression64::new(&[g]).unwrap();
+        let w = [0.5, 0.5, 3.0, -0.2, 0.1, 0.0];
+        let got = reg.predict(&w, 1).unwrap();
+        let d = nalgebra::Vector6::from_fn(|j, _| w[j] - mean_w[j]);
+        let expected = nalgebra::Vector4::from(mean_v) + a * d;
+        for r in 0..4 {
+            assert!((got[r] - expected[r]).abs() < 1e-12);
+        }
+        assert_eq!(
+            reg.predict(&[f64::NAN; 6], 9),
+            Err(FitError::NonFinite { sample: 9 })
+        );
+    }
+}

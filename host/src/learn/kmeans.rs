@@ -1,0 +1,198 @@
+//! K-means++ seeding and Lloyd iterations: the initialisation of EM (paper §IV: "The
+//! Gaussian parameters are initialized by K-means clustering").
+
+use rand::Rng;
+
+use super::gmm::{D, FitError, Sample, in_parallel};
+
+/// Lloyd iterations per restart at most; they stop earlier when no label changes.
+const MAX_LLOYD_ITERATIONS: usize = 100;
+
+/// One K-means solution.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Clustering {
+    /// The cluster centres.
+    pub centres: Vec<Sample>,
+    /// The cluster of each sample.
+    pub labels: Vec<usize>,
+    /// Sum of squared distances from each sample to its centre.
+    pub inertia: f64,
+}
+
+fn squared_distance(a: &Sample, b: &Sample) -> f64 {
+    a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum()
+}
+
+/// The nearest centre and the squared distance to it.
+fn nearest(x: &Sample, centres: &[Sample]) -> (usize, f64) {
+    centres
+        .iter()
+        .enumerate()
+        .map(|(k, c)| (k, squared_distance(x, c)))
+        .fold(
+            (0, f64::INFINITY),
+            |best, cur| {
+                if cur.1 < best.1 { cur } else { best }
+            },
+        )
+}
+
+/// K-means++ seeding (Arthur & Vassilvitskii 2007): the first centre uniformly at
+/// random, each further one drawn with probability proportional to the squared
+/// distance to the nearest centre chosen so far.
+fn seed_centres(data: &[Sample], k: usize, rng: &mut impl Rng) -> Result<Vec<Sample>, FitError> {
+    let mut centres = vec![data[rng.random_range(0..data.len())]];
+    let mut d2: Vec<f64> = data
+        .iter()
+        .map(|x| squared_distance(x, &centres[0]))
+        .collect();
+    while centres.len() < k {
+        let total: f64 = d2.iter().sum();
+        if total.is_nan() || total <= 0.0 {
+            // Every sample coincides with a chosen centre: fewer than k distinct points.
+            return Err(FitError::TooFewDistinctPoints {
+                distinct: centres.len(),
+                components: k,
+            });
+        }
+        let mut target = rng.random_range(0.0..total);
+        let mut pick = data.len() - 1;
+        for (i, d) in d2.iter().enumerate() {
+            if target < *d {
+                pick = i;
+                break;
+            }
+            target -= d;
+        }
+        let c = data[pick];
+        for (d, x) in d2.iter_mut().zip(data) {
+            *d = d.min(squared_distance(x, &c));
+        }
+        centres.push(c);
+    }
+    Ok(centres)
+}
+
+/// Lloyd's iterations from the given centres. A cluster that loses all its samples
+/// is re-seeded at the sample farthest from its centre (the documented repair).
+fn lloyd(data: &[Sample], mut centres: Vec<Sample>, threads: usize) -> Clustering {
+    let k = centres.len();
+    let mut labels = vec![usize::MAX; data.len()];
+    let mut inertia = f64::INFINITY;
+    for _ in 0..MAX_LLOYD_ITERATIONS {
+        let assigned: Vec<(usize, f64)> = in_parallel(data, threads, |chunk| {
+            chunk
+                .iter()
+                .map(|x| nearest(x, &centres))
+                .collect::<Vec<_>>()
+        })
+        .concat();
+        let changed = assigned.iter().zip(&labels).any(|((l, _), old)| l != old);
+        labels = assigned.iter().map(|a| a.0).collect();
+        inertia = assigned.iter().map(|a| a.1).sum();
+        if !changed {
+            break;
+        }
+        let mut sums = vec![[0.0; D]; k];
+        let mut counts = vec![0usize; k];
+        for (x, &l) in data.iter().zip(&labels) {
+            counts[l] += 1;
+            for (s, v) in sums[l].iter_mut().zip(x) {
+                *s += v;
+            }
+        }
+        for c in 0..k {
+            if counts[c] == 0 {
+                let far = assigned
+                    .iter()
+                    .enumerate()
+                    .max_by(|a, b| a.1.1.total_cmp(&b.1.1))
+                    .map_or(0, |(i, _)| i);
+                centres[c] = data[far];
+            } else {
+                centres[c] = core::array::from_fn(|j| sums[c][j] / counts[c] as f64);
+            }
+        }
+    }
+    Clustering {
+        centres,
+        labels,
+        inertia,
+    }
+}
+
+/// `restarts` independent K-means++ seedings, each refined by Lloyd's iterations,
+/// best (lowest inertia) first.
+pub fn kmeans(
+    data: &[Sample],
+    k: usize,
+    restarts: usize,
+    rng: &mut impl Rng,
+    threads: usize,
+) -> Result<Vec<Clustering>, FitError> {
+    if k == 0 || data.len() < k {
+        return Err(FitError::TooFewSamples {
+            samples: data.len(),
+            needed: k.max(1),
+        });
+    }
+    let mut runs = Vec::with_capacity(restarts.max(1));
+    for _ in 0..restarts.max(1) {
+        let centres = seed_centres(data, k, rng)?;
+        runs.push(lloyd(data, centres, threads));
+    }
+    runs.sort_by(|a, b| a.inertia.total_cmp(&b.inertia));
+    Ok(runs)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+    use rand::rngs::StdRng;
+
+    fn blobs(rng: &mut StdRng) -> (Vec<Sample>, Vec<Sample>) {
+        let truth: Vec<Sample> = (0..3)
+            .map(|k| core::array::from_fn(|j| if j == k { 10.0 } else { 0.0 }))
+            .collect();
+        let data = (0..300)
+            .map(|i| core::array::from_fn(|j| truth[i % 3][j] + rng.random_range(-0.5..0.5)))
+            .collect();
+        (data, truth)
+    }
+
+    #[test]
+    fn finds_well_separated_clusters() {
+        let mut rng = StdRng::seed_from_u64(1);
+        let (data, truth) = blobs(&mut rng);
+        let best = &kmeans(&data, 3, 3, &mut rng, 2).unwrap()[0];
+        for t in &truth {
+            let (_, d2) = nearest(t, &best.centres);
+            assert!(d2 < 0.1, "centre off by {d2}");
+        }
+        // Every sample is labelled with the centre nearest to it.
+        for (x, l) in data.iter().zip(&best.labels) {
+            assert_eq!(nearest(x, &best.centres).0, *l);
+        }
+    }
+
+    #[test]
+    fn too_few_distinct_points_is_an_error() {
+        let mut rng = StdRng::seed_from_u64(2);
+        let data = vec![[1.0; D]; 50]
+            .into_iter()
+            .chain(vec![[2.0; D]; 50])
+            .collect::<Vec<_>>();
+        assert_eq!(
+            kmeans(&data, 3, 1, &mut rng, 1),
+            Err(FitError::TooFewDistinctPoints {
+                distinct: 2,
+                components: 3
+            })
+        );
+        assert!(matches!(
+            kmeans(&data[..2], 3, 1, &mut rng, 1),
+            Err(FitError::TooFewSamples { .. })
+        ));
+    }
+}

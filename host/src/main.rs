@@ -35,6 +35,9 @@ enum Command {
     /// Model files.
     #[command(subcommand)]
     Model(ModelCommand),
+    /// Learning from demonstrations: fit, predict, score, DTW.
+    #[command(subcommand)]
+    Learn(host::learn::cli::LearnCommand),
 }
 
 #[derive(Subcommand)]
@@ -133,6 +136,7 @@ fn run(cli: Cli) -> Result<ExitCode, Box<dyn std::error::Error>> {
             Ok(ExitCode::SUCCESS)
         }
         Command::Model(ModelCommand::Report { path, stability }) => report_model(&path, &stability),
+        Command::Learn(cmd) => host::learn::cli::run(cmd),
     }
 }
 

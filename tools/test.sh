@@ -37,6 +37,9 @@ else
     missing "shared for thumbv7em-none-eabihf (no_std)" "target not installed; run: rustup target add thumbv7em-none-eabihf"
 fi
 
+# The CAN tests on a real vcan0 (directly, or in a qemu VM where this kernel has no CAN).
+step "vcan tests (tools/vcan-tests.sh)" ./tools/vcan-tests.sh
+
 echo
 echo "=== summary"
 printf '  %s\n' "${results[@]}"

@@ -4,4 +4,5 @@
 pub mod learn;
 pub mod model;
 pub mod report;
+pub mod sensor;
 pub mod stream_motion;

@@ -269,8 +269,10 @@ impl VirtualMini45 {
 
     fn gauge_answer(&mut self, t_us: u64, plan: FaultPlan) -> Vec<Reply> {
         self.gauge_answers += 1;
-        let faulty =
-            plan.fault != Fault::None && self.gauge_answers.is_multiple_of(u64::from(plan.every.max(1)));
+        let faulty = plan.fault != Fault::None
+            && self
+                .gauge_answers
+                .is_multiple_of(u64::from(plan.every.max(1)));
         let wrench = self.source.wrench(t_us);
         let sigma = self.config.noise_counts;
         let noise: [f64; 6] = std::array::from_fn(|_| {
@@ -412,6 +414,9 @@ pub fn from_socketcan(f: &socketcan::CanFrame) -> Option<RawFrame> {
     }
 }
 
+/// Reply delays shorter than this are not slept on the socket (see [`serve`]).
+const MIN_SLEEP_US: u64 = 500;
+
 /// Runs the sensor on a SocketCAN interface (`vcan0`, `can0`) until `stop` is set:
 /// every request is answered after its delays in real time. Returns the number of
 /// requests answered.
@@ -449,9 +454,13 @@ pub fn serve(
         }
         replies.sort_by_key(|(delay, _)| *delay);
         for (delay, reply) in replies {
-            let due = arrived + Duration::from_micros(delay);
-            if let Some(wait) = due.checked_duration_since(Instant::now()) {
-                std::thread::sleep(wait);
+            // The board's own tens of µs are not worth a sleep (one costs far more,
+            // especially under emulation); injected delays are.
+            if delay >= MIN_SLEEP_US {
+                let due = arrived + Duration::from_micros(delay);
+                if let Some(wait) = due.checked_duration_since(Instant::now()) {
+                    std::thread::sleep(wait);
+                }
             }
             if let Some(f) = to_socketcan(&reply) {
                 socket.write_frame_insist(&f)?;

@@ -1,0 +1,419 @@
+//! The Mini45 driver and the virtual Mini45 over a real SocketCAN interface, and both
+//! against can-utils (`cansend`, `candump`: a CAN client none of us wrote).
+//!
+//! These need `vcan0` and can-utils, so plain `cargo test` lists them as ignored;
+//! `tools/vcan-tests.sh` runs them with `--include-ignored` on a kernel with vcan, or
+//! inside a throwaway qemu VM with a Debian kernel where the host kernel has no CAN.
+//! Each test uses its own base id, so they can share `vcan0`.
+
+use std::io::{BufRead, BufReader};
+use std::process::{Child, Command, Stdio};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use shared::ati::session::SessionError;
+use shared::ati::{Opcode, Status};
+use tools::mini45::{Fault, FaultPlan, Mini45Config, VirtualMini45, WrenchSource, serve};
+
+const IFACE: &str = "vcan0";
+/// Deadline per answer. Generous: under software emulation a thread wake-up can take
+/// milliseconds; a real Mini45 answers in well under one.
+const TIMEOUT_US: u64 = 20_000;
+
+struct RunningSensor {
+    faults: Arc<Mutex<FaultPlan>>,
+    stop: Arc<AtomicBool>,
+    thread: Option<JoinHandle<std::io::Result<u64>>>,
+}
+
+impl Drop for RunningSensor {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::SeqCst);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+fn start_sensor(config: Mini45Config, source: impl WrenchSource + 'static) -> RunningSensor {
+    let sensor = VirtualMini45::new(config, Box::new(source)).expect("invertible calibration");
+    let faults = sensor.faults();
+    let stop = Arc::new(AtomicBool::new(false));
+    let s = stop.clone();
+    let thread = Some(std::thread::spawn(move || serve(sensor, IFACE, s)));
+    std::thread::sleep(Duration::from_millis(50));
+    RunningSensor {
+        faults,
+        stop,
+        thread,
+    }
+}
+
+fn signal(n: u64) -> [f64; 6] {
+    let t = n as f64 * 1e-3;
+    let s = |f: f64, a: f64| a * (std::f64::consts::TAU * f * t).sin();
+    [
+        s(0.7, 20.0),
+        s(1.3, -15.0),
+        10.0 + s(0.4, 30.0),
+        s(0.9, 0.3),
+        s(1.1, -0.25),
+        s(0.5, 0.1),
+    ]
+}
+
+fn quantisation(config: &Mini45Config, i: usize) -> f64 {
+    let counts = if i < 3 {
+        config.counts_per_force
+    } else {
+        config.counts_per_torque
+    };
+    config.calibration[i]
+        .iter()
+        .map(|m| f64::from(m.abs()))
+        .sum::<f64>()
+        * 0.5
+        / f64::from(counts)
+}
+
+#[test]
+#[ignore = "needs vcan0: run by tools/vcan-tests.sh"]
+fn ten_thousand_samples_at_1khz_over_vcan_none_lost() {
+    let config = Mini45Config {
+        base_id: 0x21,
+        ..Mini45Config::default()
+    };
+    // Unloaded while biasing; then the n-th loaded answer carries signal(n).
+    let loaded = Arc::new(AtomicBool::new(false));
+    let answered = Arc::new(AtomicU64::new(0));
+    let (l, a) = (loaded.clone(), answered.clone());
+    let _sensor = start_sensor(config.clone(), move |_t: u64| {
+        if l.load(Ordering::SeqCst) {
+            signal(a.fetch_add(1, Ordering::SeqCst))
+        } else {
+            [0.0; 6]
+        }
+    });
+    let mut session = host::sensor::open(IFACE, 0x21, TIMEOUT_US).expect("session over vcan0");
+    assert_eq!(session.info().calibration, config.calibration);
+    session.take_bias(32).expect("bias");
+    loaded.store(true, Ordering::SeqCst);
+
+    let mut bad = Vec::new();
+    let mut worst = [0.0f64; 6];
+    let start = Instant::now();
+    let stats = host::sensor::read_at_rate(&mut session, 1000.0, 10_000, |k, r| match r {
+        Ok(w) => {
+            let truth = signal(k);
+            for (i, x) in w.to_array().iter().enumerate() {
+                let e = (f64::from(*x) - truth[i]).abs();
+                worst[i] = worst[i].max(e / quantisation(&config, i));
+                if e > quantisation(&config, i) + 1e-6 * truth[i].abs() {
+                    bad.push((k, i, *x, truth[i]));
+                }
+            }
+        }
+        Err(e) => bad.push((k, 99, f32::NAN, format!("{e:?}").len() as f64)),
+    });
+    let elapsed = start.elapsed().as_secs_f64();
+    eprintln!(
+        "vcan: {} samples in {elapsed:.2} s = {:.0} polls/s sustained ({} ticks overrun); worst error / one count: {worst:?}",
+        stats.samples,
+        stats.polls as f64 / elapsed,
+        stats.overruns
+    );
+    assert_eq!(
+        stats.samples,
+        10_000,
+        "no sample lost: {:?}",
+        &bad[..bad.len().min(5)]
+    );
+    assert!(
+        bad.is_empty(),
+        "within one count of quantisation: {:?}",
+        &bad[..bad.len().min(5)]
+    );
+
+    // How fast the driver can poll this bus when not held to a schedule.
+    let start = Instant::now();
+    let burst = (0..2000).filter(|_| session.poll().is_ok()).count();
+    eprintln!(
+        "vcan: unthrottled {:.0} polls/s ({burst} of 2000 complete)",
+        2000.0 / start.elapsed().as_secs_f64()
+    );
+    assert_eq!(burst, 2000);
+}
+
+#[test]
+#[ignore = "needs vcan0: run by tools/vcan-tests.sh"]
+fn technician_commands_work_over_vcan() {
+    // What `pegctl sensor info | bias | read` do, through the same functions.
+    let config = Mini45Config {
+        base_id: 0x26,
+        ..Mini45Config::default()
+    };
+    let _sensor = start_sensor(config.clone(), |_t: u64| [0.0; 6]);
+    let mut session = host::sensor::open(IFACE, 0x26, TIMEOUT_US).expect("session over vcan0");
+    let text = host::sensor::describe(session.info());
+    assert!(
+        text.contains("serial      FT24601") && text.contains("firmware    4.1 build 7"),
+        "{text}"
+    );
+    assert!(text.contains("1000000 per N"), "{text}");
+    let gauges = session.take_bias(20).expect("bias");
+    let path = std::env::temp_dir().join("vcan-bias.json");
+    host::sensor::BiasFile {
+        serial: "FT24601".into(),
+        gauges,
+        samples: 20,
+    }
+    .save(&path)
+    .expect("saved");
+    let loaded =
+        host::sensor::BiasFile::load(&path, session.info().serial_str()).expect("same sensor");
+    assert_eq!(loaded.gauges, gauges);
+    assert!(
+        host::sensor::BiasFile::load(&path, "OTHER").is_err(),
+        "a bias from another sensor is refused"
+    );
+    session.set_bias(loaded.gauges);
+    let stats = host::sensor::read_at_rate(&mut session, 200.0, 50, |_, r| {
+        let w = r.expect("sample").to_array();
+        assert!(
+            w.iter().all(|x| x.abs() < 0.01),
+            "biased at zero load: {w:?}"
+        );
+    });
+    assert_eq!((stats.samples, stats.dropped), (50, 0));
+}
+
+#[test]
+#[ignore = "needs vcan0: run by tools/vcan-tests.sh"]
+fn every_injected_fault_over_vcan_is_its_own_typed_error() {
+    let sensor = start_sensor(
+        Mini45Config {
+            base_id: 0x22,
+            ..Mini45Config::default()
+        },
+        |_t: u64| [1.0, 2.0, 3.0, 0.01, 0.02, 0.03],
+    );
+    let mut session = host::sensor::open(IFACE, 0x22, TIMEOUT_US).expect("session over vcan0");
+    type E = SessionError<socketcan::Error>;
+    let cases = [
+        (Fault::Silence, "Timeout"),
+        (Fault::DropSecondFrame, "MissingSecondFrame"),
+        (
+            Fault::DelaySecondFrame(3 * TIMEOUT_US),
+            "MissingSecondFrame",
+        ),
+        (Fault::CorruptLength, "WrongLength"),
+        (Fault::SwapFrames, "OutOfOrder"),
+        (Fault::ErrorFlags(Status::TEMPERATURE_HIGH), "Status"),
+    ];
+    for (fault, name) in cases {
+        assert!(session.poll().is_ok(), "{fault:?}: clean before");
+        *sensor.faults.lock().unwrap() = FaultPlan { fault, every: 1 };
+        let r = session.poll();
+        let ok = match (&r, fault) {
+            (
+                Err(E::Timeout {
+                    awaiting: Opcode::Gauges,
+                }),
+                Fault::Silence,
+            ) => true,
+            (Err(E::MissingSecondFrame), Fault::DropSecondFrame | Fault::DelaySecondFrame(_)) => {
+                true
+            }
+            (Err(E::WrongLength { opcode: 0, len: 7 }), Fault::CorruptLength) => true,
+            (Err(E::OutOfOrder), Fault::SwapFrames) => true,
+            (Err(E::Status(s)), Fault::ErrorFlags(f)) => s.status.contains(f),
+            _ => false,
+        };
+        assert!(ok, "{fault:?} should be {name}, got {r:?}");
+        *sensor.faults.lock().unwrap() = FaultPlan::NONE;
+        std::thread::sleep(Duration::from_micros(4 * TIMEOUT_US)); // a delayed frame lands, to be drained
+        assert!(session.poll().is_ok(), "{fault:?}: recovers");
+    }
+    assert!(
+        session.stats().stale_frames >= 1,
+        "the delayed second frame was drained as stale"
+    );
+}
+
+/// `candump -L` on `vcan0` for one base id; lines come back as `ID#DATA`.
+struct Candump(Child);
+
+impl Candump {
+    fn start(base_id: u8) -> Self {
+        let filter = format!("{IFACE},{:03X}:7F0", u16::from(base_id) << 4);
+        let child = Command::new("candump")
+            .args(["-L", &filter])
+            .stdout(Stdio::piped())
+            .spawn()
+            .expect("candump (can-utils) must be installed for this test");
+        std::thread::sleep(Duration::from_millis(300));
+        Candump(child)
+    }
+
+    fn stop(mut self) -> Vec<String> {
+        std::thread::sleep(Duration::from_millis(300));
+        let _ = self.0.kill();
+        let out = self.0.stdout.take().expect("piped");
+        BufReader::new(out)
+            .lines()
+            .map_while(Result::ok)
+            .filter_map(|l| l.split_whitespace().nth(2).map(str::to_string))
+            .collect()
+    }
+}
+
+fn cansend(frame: &str) {
+    let status = Command::new("cansend")
+        .args([IFACE, frame])
+        .status()
+        .expect("cansend (can-utils) must be installed");
+    assert!(status.success(), "cansend {frame}");
+}
+
+fn hex_f32(x: f32) -> String {
+    x.to_bits()
+        .to_be_bytes()
+        .iter()
+        .map(|b| format!("{b:02X}"))
+        .collect()
+}
+
+#[test]
+#[ignore = "needs vcan0 and can-utils: run by tools/vcan-tests.sh"]
+fn frames_on_the_wire_are_exactly_the_protocols() {
+    let config = Mini45Config {
+        base_id: 0x23,
+        gauge_offset: [1, 2, 3, 4, 5, 6],
+        ..Mini45Config::default()
+    };
+    let _sensor = start_sensor(config.clone(), |_t: u64| [0.0; 6]);
+    let dump = Candump::start(0x23);
+    let mut session = host::sensor::open(IFACE, 0x23, TIMEOUT_US).expect("session over vcan0");
+    session.poll().expect("one poll");
+    let seen = dump.stop();
+
+    // Written out from the protocol layout: request, then answer, big-endian fields.
+    let mut expect: Vec<String> = [
+        "23F#",
+        "23F#04010007", // firmware 4.1 build 7
+        "235#",
+        "235#4654323436303120", // "FT24601 "
+        "238#",
+        "238#0203", // N, N·m
+        "237#",
+        "237#000F4240000F4240", // 1,000,000 counts per N and per N·m
+    ]
+    .map(String::from)
+    .to_vec();
+    for (row, r) in config.calibration.iter().enumerate() {
+        expect.push(format!("232#{row:02X}"));
+        expect.push(format!("232#{}{}", hex_f32(r[0]), hex_f32(r[1])));
+        expect.push(format!("233#{}{}", hex_f32(r[2]), hex_f32(r[3])));
+        expect.push(format!("234#{}{}", hex_f32(r[4]), hex_f32(r[5])));
+    }
+    // Zero load: the gauges are the offsets. Status 0, then SG0 SG2 SG4; SG1 SG3 SG5.
+    expect.extend(["230#", "230#0000000100030005", "231#000200040006"].map(String::from));
+    assert_eq!(seen, expect);
+}
+
+#[test]
+#[ignore = "needs vcan0 and can-utils: run by tools/vcan-tests.sh"]
+fn cansend_drives_the_virtual_sensor() {
+    let _sensor = start_sensor(
+        Mini45Config {
+            base_id: 0x25,
+            gauge_offset: [1, 2, 3, 4, 5, 6],
+            ..Mini45Config::default()
+        },
+        |_t: u64| [0.0; 6],
+    );
+    let dump = Candump::start(0x25);
+    cansend("25F#");
+    cansend("250#00"); // a gauge request with a payload is not a request: ignored
+    cansend("250#");
+    cansend("256#03"); // select calibration 3: echoed
+    let seen = dump.stop();
+    let expect = [
+        "25F#",
+        "25F#04010007",
+        "250#00",
+        "250#",
+        "250#0000000100030005",
+        "251#000200040006",
+        "256#03",
+        "256#03",
+    ];
+    assert_eq!(seen, expect);
+}
+
+#[test]
+#[ignore = "needs vcan0 and can-utils: run by tools/vcan-tests.sh"]
+fn the_driver_reads_frames_injected_by_cansend() {
+    // A real sensor answers the session's opening questions, then falls silent; a
+    // watcher answers the next gauge requests with cansend instead.
+    let sensor = start_sensor(
+        Mini45Config {
+            base_id: 0x24,
+            ..Mini45Config::default()
+        },
+        |_t: u64| [0.0; 6],
+    );
+    let mut session = host::sensor::open(IFACE, 0x24, 3_000_000).expect("session over vcan0");
+    *sensor.faults.lock().unwrap() = FaultPlan {
+        fault: Fault::Silence,
+        every: 1,
+    };
+
+    let replies: Arc<Mutex<Vec<&'static str>>> =
+        Arc::new(Mutex::new(vec!["240#8000000100030005", "241#000200040006"]));
+    let stop = Arc::new(AtomicBool::new(false));
+    let (r, s) = (replies.clone(), stop.clone());
+    let (ready_tx, ready) = std::sync::mpsc::channel();
+    let watcher = std::thread::spawn(move || {
+        use socketcan::{CanSocket, EmbeddedFrame, Socket};
+        let socket = CanSocket::open(IFACE).expect("watcher socket");
+        socket
+            .set_read_timeout(Duration::from_millis(20))
+            .expect("timeout");
+        let _ = ready_tx.send(());
+        while !s.load(Ordering::SeqCst) {
+            if let Ok(f) = socket.read_frame() {
+                let is_request = matches!(f.id(), socketcan::Id::Standard(id) if id.as_raw() == 0x240)
+                    && f.data().is_empty();
+                if is_request {
+                    for frame in r.lock().unwrap().iter() {
+                        cansend(frame);
+                    }
+                }
+            }
+        }
+    });
+    ready.recv().expect("watcher listening");
+    // Status 0x8000 (the error summary bit) from a foreign tool is still an error.
+    match session.poll() {
+        Err(SessionError::Status(sample)) => {
+            assert_eq!(sample.gauges, [1, 2, 3, 4, 5, 6]);
+            assert!(sample.status.contains(Status::ANY_ERROR));
+        }
+        other => panic!("{other:?}"),
+    }
+    *replies.lock().unwrap() = vec!["240#0000000100030005", "241#000200040006"];
+    assert_eq!(
+        session.poll().expect("clean frames").gauges,
+        [1, 2, 3, 4, 5, 6]
+    );
+    *replies.lock().unwrap() = vec!["240#00000001000300", "241#000200040006"];
+    assert!(matches!(
+        session.poll(),
+        Err(SessionError::WrongLength { opcode: 0, len: 7 })
+    ));
+    stop.store(true, Ordering::SeqCst);
+    let _ = watcher.join();
+}

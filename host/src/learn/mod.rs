@@ -22,6 +22,7 @@ pub mod dtw;
 pub mod gmm;
 pub mod kinematics;
 pub mod kmeans;
+pub mod pipeline;
 pub mod trim;
 
 /// Names of the joint channels, in the order of `shared::gmr::JointGaussian`.

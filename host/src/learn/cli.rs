@@ -8,7 +8,7 @@ use shared::frames::{Tip, Wrench};
 use shared::gmr::{CELL_CAPACITY, JointGaussian};
 
 use super::csv::{self, Table};
-use super::gmm::{self, EmOptions, FitOptions, Regression64};
+use super::gmm::{self, EmOptions, FitOptions, Progress, Regression64};
 use super::{JOINT_CHANNELS, VELOCITY_CHANNELS, WRENCH_CHANNELS, dtw};
 use crate::model::ModelFile;
 
@@ -190,21 +190,58 @@ pub fn run(cmd: LearnCommand) -> CliResult {
     }
 }
 
-fn fit(samples: &Path, out: &Path, options: &FitOptions, bic: Option<(usize, usize)>) -> CliResult {
-    let data = read_samples(samples)?;
-    let (result, chosen) = match bic {
-        None => (gmm::fit(&data, options)?, String::new()),
-        Some((lo, hi)) => {
-            let choice = gmm::choose_components(&data, lo..=hi, options)?;
-            for (k, score) in &choice.scores {
-                match score {
-                    Ok(b) => println!("K = {k:2}: BIC {b:.1}"),
-                    Err(e) => println!("K = {k:2}: not fitted: {e}"),
-                }
-            }
-            (choice.best, format!(", K chosen by BIC over {lo}..{hi}"))
+/// A progress bar on standard error over EM's iterations (drawn only on a terminal).
+fn progress_bar() -> (indicatif::ProgressBar, impl FnMut(Progress)) {
+    let bar = indicatif::ProgressBar::new(0);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "{prefix} [{bar:30}] {pos}/{len} {msg} ({elapsed})",
+        )
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+        .progress_chars("=> "),
+    );
+    let handle = bar.clone();
+    let observe = move |p: Progress| match p {
+        Progress::Initialising { components } => {
+            handle.set_prefix(format!("K = {components}: K-means++"));
+            handle.set_position(0);
+            handle.set_message("");
+        }
+        Progress::Iteration {
+            components,
+            iteration,
+            max_iter,
+            change,
+        } => {
+            handle.set_prefix(format!("K = {components}: EM"));
+            handle.set_length(max_iter as u64);
+            handle.set_position(iteration as u64);
+            handle.set_message(format!("Δ log-likelihood {change:.2e}"));
         }
     };
+    (bar, observe)
+}
+
+fn fit(samples: &Path, out: &Path, options: &FitOptions, bic: Option<(usize, usize)>) -> CliResult {
+    let data = read_samples(samples)?;
+    let (bar, mut observe) = progress_bar();
+    let fitted = match bic {
+        None => gmm::fit_observed(&data, options, &mut observe).map(|f| (f, None)),
+        Some((lo, hi)) => gmm::choose_components(&data, lo..=hi, options, &mut observe)
+            .map(|c| (c.best, Some(((lo, hi), c.scores)))),
+    };
+    bar.finish_and_clear();
+    let (result, bic_scores) = fitted?;
+    let mut chosen = String::new();
+    if let Some(((lo, hi), scores)) = bic_scores {
+        for (k, score) in &scores {
+            match score {
+                Ok(b) => println!("K = {k:2}: BIC {b:.1}"),
+                Err(e) => println!("K = {k:2}: not fitted: {e}"),
+            }
+        }
+        chosen = format!(", K chosen by BIC over {lo}..{hi}");
+    }
     let k = result.mixture.len();
     let iterations = result.history.len();
     if !result.converged {

@@ -459,11 +459,42 @@ fn check_finite(data: &[Sample]) -> Result<(), FitError> {
     }
 }
 
+/// What a fit reports as it goes (for progress bars).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Progress {
+    /// Standardising and K-means++ for K components.
+    Initialising {
+        /// K.
+        components: usize,
+    },
+    /// An EM iteration finished.
+    Iteration {
+        /// K.
+        components: usize,
+        /// 1-based iteration.
+        iteration: usize,
+        /// The iteration cap.
+        max_iter: usize,
+        /// Change of the mean log-likelihood per sample (the convergence measure).
+        change: f64,
+    },
+}
+
 /// EM from the initial mixture `init` (weights need not be normalised).
 pub fn em(
     data: &[Sample],
     init: Vec<JointGaussian>,
     options: &EmOptions,
+) -> Result<EmResult, FitError> {
+    em_observed(data, init, options, &mut |_| {})
+}
+
+/// [`em`], reporting each iteration to `observe`.
+pub fn em_observed(
+    data: &[Sample],
+    init: Vec<JointGaussian>,
+    options: &EmOptions,
+    observe: &mut dyn FnMut(Progress),
 ) -> Result<EmResult, FitError> {
     if init.is_empty() {
         return Err(FitError::NoComponents);
@@ -485,6 +516,12 @@ pub fn em(
         let mean = stats.log_likelihood / data.len() as f64;
         history.push(mean);
         mixture = m_step(&mixture, &stats, options.reg_covar, iteration)?;
+        observe(Progress::Iteration {
+            components: mixture.len(),
+            iteration,
+            max_iter: options.max_iter,
+            change: mean - previous,
+        });
         if (mean - previous).abs() < options.tol {
             return Ok(EmResult {
                 mixture,
@@ -610,6 +647,15 @@ impl Standardiser {
 /// Fits a K-component mixture to SI samples: standardise, K-means++ (several
 /// restarts), EM, back to SI.
 pub fn fit(data: &[Sample], options: &FitOptions) -> Result<Fit, FitError> {
+    fit_observed(data, options, &mut |_| {})
+}
+
+/// [`fit`], reporting its progress to `observe`.
+pub fn fit_observed(
+    data: &[Sample],
+    options: &FitOptions,
+    observe: &mut dyn FnMut(Progress),
+) -> Result<Fit, FitError> {
     let k = options.components;
     if k == 0 {
         return Err(FitError::NoComponents);
@@ -622,6 +668,7 @@ pub fn fit(data: &[Sample], options: &FitOptions) -> Result<Fit, FitError> {
             needed,
         });
     }
+    observe(Progress::Initialising { components: k });
     let standard = Standardiser::measure(data)?;
     let z = standard.apply(data);
     let mut rng = StdRng::seed_from_u64(options.seed);
@@ -629,7 +676,7 @@ pub fn fit(data: &[Sample], options: &FitOptions) -> Result<Fit, FitError> {
     let mut last_error = FitError::NoComponents;
     for (start, clustering) in starts.iter().enumerate() {
         let run = mixture_from_labels(&z, &clustering.labels, k, options.em.reg_covar)
-            .and_then(|init| em(&z, init, &options.em));
+            .and_then(|init| em_observed(&z, init, &options.em, observe));
         match run {
             Ok(result) => {
                 let jac = standard.log_jacobian();
@@ -677,18 +724,17 @@ pub fn choose_components(
     data: &[Sample],
     ks: std::ops::RangeInclusive<usize>,
     options: &FitOptions,
+    observe: &mut dyn FnMut(Progress),
 ) -> Result<BicChoice, FitError> {
     let mut scores = Vec::new();
     let mut best: Option<(f64, Fit)> = None;
     let mut first_error = None;
     for k in ks {
-        match fit(
-            data,
-            &FitOptions {
-                components: k,
-                ..*options
-            },
-        ) {
+        let options = FitOptions {
+            components: k,
+            ..*options
+        };
+        match fit_observed(data, &options, observe) {
             Ok(f) => {
                 let b = bic(f.mean_log_likelihood, data.len(), k);
                 scores.push((k, Ok(b)));
@@ -1015,7 +1061,7 @@ mod tests {
     fn bic_prefers_the_true_number_of_components() {
         let mut rng = StdRng::seed_from_u64(6);
         let data = sample_mixture(&truth(&mut rng), 1500, &mut rng).unwrap();
-        let choice = choose_components(&data, 1..=4, &options(1)).unwrap();
+        let choice = choose_components(&data, 1..=4, &options(1), &mut |_| {}).unwrap();
         assert_eq!(choice.best.mixture.len(), 3, "{:?}", choice.scores);
     }
 

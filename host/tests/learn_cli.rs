@@ -117,6 +117,12 @@ fn fit_predict_and_score_round_trip() {
             }
         }
     }
+    // A wrench no component can explain (f32 distances overflow): an error naming its line.
+    let far = d.join("far.csv");
+    std::fs::write(&far, "Fx,Fy,Fz,Mx,My,Mz\n0,0,1,0,0,0\n1e30,0,0,0,0,0\n").unwrap();
+    let (code, _, err) = pegctl(&["learn", "predict", s(&model), s(&far)]);
+    assert_eq!(code, 2);
+    assert!(err.contains("line 3"), "{err}");
 }
 
 #[test]

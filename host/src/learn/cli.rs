@@ -5,7 +5,7 @@ use std::process::ExitCode;
 
 use clap::Subcommand;
 use shared::frames::{Tip, Wrench};
-use shared::gmr::{CELL_CAPACITY, JointGaussian};
+use shared::gmr::CELL_CAPACITY;
 
 use super::csv::{self, Table};
 use super::gmm::{self, EmOptions, FitOptions, Progress, Regression64};
@@ -287,37 +287,25 @@ fn predict(model: &Path, wrenches: &Path, out: Option<&Path>, use_f64: bool) -> 
     let file = load_model(model)?;
     let table = Table::read(wrenches)?;
     let inputs = table.select(&WRENCH_CHANNELS)?;
-    // Data line i is file line i + 2 (after the header) when there are no blank lines;
-    // errors name the sample index, which is unambiguous.
-    let velocities = if use_f64 {
-        predict_f64(&file.mixture, &inputs)?
-    } else {
-        let gmr = file.compile(model)?;
-        inputs
-            .iter()
-            .enumerate()
-            .map(|(i, w)| {
+    let gmr = file.compile(model)?;
+    let regression = Regression64::new(&file.mixture)?;
+    let velocities = inputs
+        .iter()
+        .zip(&table.lines)
+        .map(|(w, &line)| {
+            let v = if use_f64 {
+                regression.predict(w, line).map_err(|e| e.to_string())
+            } else {
                 let wrench: Wrench<Tip> = Wrench::from_array(w.map(|x| x as f32));
                 gmr.evaluate(&wrench)
                     .map(|v| v.map(f64::from))
-                    .map_err(|e| format!("{}: sample {}: {e:?}", wrenches.display(), i + 1))
-            })
-            .collect::<Result<Vec<_>, _>>()?
-    };
+                    .map_err(|e| format!("{e:?}"))
+            };
+            v.map_err(|e| format!("{}: line {line}: {e}", wrenches.display()))
+        })
+        .collect::<Result<Vec<_>, _>>()?;
     csv::write(out, &VELOCITY_CHANNELS, &velocities)?;
     Ok(ExitCode::SUCCESS)
-}
-
-fn predict_f64(
-    mixture: &[JointGaussian],
-    inputs: &[[f64; 6]],
-) -> Result<Vec<[f64; 4]>, gmm::FitError> {
-    let regression = Regression64::new(mixture)?;
-    inputs
-        .iter()
-        .enumerate()
-        .map(|(i, w)| regression.predict(w, i + 1))
-        .collect()
 }
 
 #[cfg(test)]

@@ -95,6 +95,8 @@ pub struct Table {
     pub columns: Vec<String>,
     /// One row per data line, one value per column.
     pub rows: Vec<Vec<f64>>,
+    /// The 1-based file line of each row (for messages about a row).
+    pub lines: Vec<usize>,
 }
 
 impl Table {
@@ -119,6 +121,7 @@ impl Table {
             }
         }
         let mut rows = Vec::new();
+        let mut line_numbers = Vec::new();
         for (line, text) in lines {
             let fields: Vec<&str> = text.split(',').map(str::trim).collect();
             if fields.len() != columns.len() {
@@ -148,6 +151,7 @@ impl Table {
                 row.push(value);
             }
             rows.push(row);
+            line_numbers.push(line);
         }
         if rows.is_empty() {
             return Err(CsvError::NoRows { path });
@@ -156,6 +160,7 @@ impl Table {
             path,
             columns,
             rows,
+            lines: line_numbers,
         })
     }
 
@@ -237,6 +242,7 @@ mod tests {
             vec![[2.0, 1.0], [5e-3, 4.0]]
         );
         assert_eq!(t.flat(), vec![1.0, 2.0, 3.0, 4.0, 5e-3, -6.0]);
+        assert_eq!(t.lines, vec![2, 4]);
     }
 
     #[test]

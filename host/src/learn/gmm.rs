@@ -855,7 +855,8 @@ impl Regression64 {
         Ok(Self { parts })
     }
 
-    /// `E[ẋ | w]` for one tip wrench; `sample` names the input in an error.
+    /// `E[ẋ | w]` for one tip wrench; `sample` (an index or a file line) names the
+    /// input in an error.
     pub fn predict(
         &self,
         w: &[f64; WRENCH_DIM],

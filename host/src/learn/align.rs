@@ -46,6 +46,9 @@ pub enum AlignError {
         /// Number of values.
         values: usize,
     },
+    /// No recorded samples to resample from.
+    #[error("no recorded samples")]
+    NoSamples,
     /// A moving-average window of zero samples.
     #[error("the smoothing window must be at least one sample")]
     EmptyWindow,
@@ -125,10 +128,7 @@ pub fn resample<const C: usize>(
         return Err(AlignError::NonFinite { index });
     }
     let (Some(&first), Some(&last)) = (times.first(), times.last()) else {
-        return Err(AlignError::LengthMismatch {
-            times: 0,
-            values: 0,
-        });
+        return Err(AlignError::NoSamples);
     };
     at.iter()
         .map(|&t| {
@@ -283,6 +283,7 @@ mod tests {
             resample(&[0.0, 1.0], &[[0.0]], &[0.5]),
             Err(AlignError::LengthMismatch { .. })
         ));
+        assert_eq!(resample::<1>(&[], &[], &[0.5]), Err(AlignError::NoSamples));
     }
 
     #[test]

@@ -66,6 +66,8 @@ fn rows(seq: &[f64], dim: usize, sequence: usize) -> Result<usize, DtwError> {
 }
 
 /// Aligns `a` and `b` (row-major, `dim` channels) within an optional Sakoe–Chiba band.
+/// Time and memory are proportional to the cells inside the band (`n · (2w + 1)`; exact
+/// DTW of two 2,500-row sequences holds 6.25 M cells, 50 MB).
 pub fn dtw(a: &[f64], b: &[f64], dim: usize, band: Option<usize>) -> Result<Alignment, DtwError> {
     let n = rows(a, dim, 0)?;
     let m = rows(b, dim, 1)?;

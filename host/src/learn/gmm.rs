@@ -599,6 +599,12 @@ pub struct Standardiser {
 impl Standardiser {
     /// Measures the data; a constant channel is an error.
     pub fn measure(data: &[Sample]) -> Result<Self, FitError> {
+        if data.is_empty() {
+            return Err(FitError::TooFewSamples {
+                samples: 0,
+                needed: 1,
+            });
+        }
         check_finite(data)?;
         let n = data.len() as f64;
         let mean: Sample = core::array::from_fn(|j| data.iter().map(|x| x[j]).sum::<f64>() / n);

@@ -1,0 +1,199 @@
+//! Where the peg touches the hole: the edge circles of each body (the convex corners
+//! of its profile) against the other body's exact signed distance.
+//!
+//! Along an edge circle the penetration depth is a smooth-enough function of the
+//! angle; it is sampled at `SAMPLES` angles, and every sampled local maximum that
+//! could reach positive depth (the depth is Lipschitz with the circle's radius, so
+//! between samples it can exceed them by at most `radius · Δφ / 2`) is refined by a
+//! golden-section search to well under a nanometre. No facets: a 12.7 mm circle
+//! sampled at 24 points would be 8 µm off a true circle between samples; the
+//! refinement removes that.
+
+use nalgebra::{Isometry3, Point3, Vector3};
+
+use super::geometry::{Geometry, Profile, hole_sdf, peg_sdf};
+
+const SAMPLES: usize = 24;
+const REFINE_ITERATIONS: usize = 40;
+
+/// Which edge is in contact.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Feature {
+    /// The rim of the peg's tip face.
+    PegTipRim,
+    /// The upper rim of the peg's tip chamfer (where the chamfer meets the side).
+    PegChamferRim,
+    /// The hole's top corner (top face to entrance chamfer).
+    HoleTopCorner,
+    /// The hole's bore corner (entrance chamfer to bore wall): the "entrance edge".
+    HoleBoreCorner,
+}
+
+/// One contact point.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Contact {
+    /// The edge.
+    pub feature: Feature,
+    /// Angle along the edge circle (rad), in the frame of the body owning the edge.
+    pub angle: f64,
+    /// Contact point in the world (on the edge).
+    pub point: Vector3<f64>,
+    /// Unit normal in the world: the direction in which the hole pushes the peg.
+    pub normal: Vector3<f64>,
+    /// Penetration depth (m, > 0).
+    pub depth: f64,
+}
+
+#[derive(Clone, Copy, Debug)]
+struct EdgeCircle {
+    feature: Feature,
+    radius: f64,
+    z: f64,
+    on_peg: bool,
+}
+
+/// The contact query for one peg/hole pair.
+#[derive(Clone, Debug)]
+pub struct ContactModel {
+    geometry: Geometry,
+    hole: Profile,
+    peg: Profile,
+    edges: Vec<EdgeCircle>,
+}
+
+impl ContactModel {
+    /// The query for `geometry`.
+    pub fn new(geometry: Geometry) -> Self {
+        let (hole, peg) = geometry.profiles();
+        let r = geometry.peg_diameter / 2.0;
+        let big_r = geometry.hole_diameter / 2.0;
+        let mut edges = vec![EdgeCircle {
+            feature: Feature::PegTipRim,
+            radius: r - geometry.peg_chamfer,
+            z: 0.0,
+            on_peg: true,
+        }];
+        if geometry.peg_chamfer > 0.0 {
+            edges.push(EdgeCircle {
+                feature: Feature::PegChamferRim,
+                radius: r,
+                z: geometry.peg_chamfer,
+                on_peg: true,
+            });
+        }
+        if geometry.hole_chamfer > 0.0 {
+            edges.push(EdgeCircle {
+                feature: Feature::HoleTopCorner,
+                radius: big_r + geometry.hole_chamfer,
+                z: 0.0,
+                on_peg: false,
+            });
+        }
+        edges.push(EdgeCircle {
+            feature: Feature::HoleBoreCorner,
+            radius: big_r,
+            z: -geometry.hole_chamfer,
+            on_peg: false,
+        });
+        Self {
+            geometry,
+            hole,
+            peg,
+            edges,
+        }
+    }
+
+    /// The geometry.
+    pub fn geometry(&self) -> &Geometry {
+        &self.geometry
+    }
+
+    /// Signed distance of a world point to the hole's material (negative inside).
+    pub fn hole_distance(&self, p: &Vector3<f64>) -> f64 {
+        hole_sdf(&self.geometry, &self.hole, p).0
+    }
+
+    /// Depth, point and normal of `edge` at `angle` for the peg at `pose`.
+    fn probe(&self, edge: &EdgeCircle, angle: f64, pose: &Isometry3<f64>) -> Contact {
+        let (s, c) = angle.sin_cos();
+        let local = Point3::new(edge.radius * c, edge.radius * s, edge.z);
+        if edge.on_peg {
+            let p = pose * local;
+            let (d, n) = hole_sdf(&self.geometry, &self.hole, &p.coords);
+            Contact {
+                feature: edge.feature,
+                angle,
+                point: p.coords,
+                normal: n,
+                depth: -d,
+            }
+        } else {
+            let in_peg = pose.inverse_transform_point(&local);
+            let (d, n) = peg_sdf(&self.geometry, &self.peg, &in_peg.coords);
+            Contact {
+                feature: edge.feature,
+                angle,
+                point: local.coords,
+                normal: -(pose.rotation * n),
+                depth: -d,
+            }
+        }
+    }
+
+    /// All contacts of the peg at `pose` (tip frame in the world), appended to `out`.
+    pub fn contacts(&self, pose: &Isometry3<f64>, out: &mut Vec<Contact>) {
+        let step = std::f64::consts::TAU / SAMPLES as f64;
+        for edge in &self.edges {
+            let reach = edge.radius * step / 2.0;
+            let depths: [f64; SAMPLES] = std::array::from_fn(|i| self.probe(edge, i as f64 * step, pose).depth);
+            if depths.iter().all(|d| *d < -reach) {
+                continue; // nowhere on this edge can reach the other body
+            }
+            let first = out.len();
+            for i in 0..SAMPLES {
+                let (prev, next) = (depths[(i + SAMPLES - 1) % SAMPLES], depths[(i + 1) % SAMPLES]);
+                let d = depths[i];
+                if d < -reach || d < prev || d < next {
+                    continue;
+                }
+                let c = self.refine(edge, i as f64 * step - step, i as f64 * step + step, pose);
+                let duplicate = out[first..].iter().any(|o| angle_gap(o.angle, c.angle) < 1e-4);
+                if c.depth > 0.0 && !duplicate {
+                    out.push(c);
+                }
+            }
+        }
+    }
+
+    /// Golden-section search for the deepest point of `edge` in `[a, b]`.
+    fn refine(&self, edge: &EdgeCircle, mut a: f64, mut b: f64, pose: &Isometry3<f64>) -> Contact {
+        const INV_PHI: f64 = 0.618_033_988_749_894_8;
+        let mut x1 = b - INV_PHI * (b - a);
+        let mut x2 = a + INV_PHI * (b - a);
+        let mut f1 = self.probe(edge, x1, pose).depth;
+        let mut f2 = self.probe(edge, x2, pose).depth;
+        for _ in 0..REFINE_ITERATIONS {
+            if f1 > f2 {
+                b = x2;
+                x2 = x1;
+                f2 = f1;
+                x1 = b - INV_PHI * (b - a);
+                f1 = self.probe(edge, x1, pose).depth;
+            } else {
+                a = x1;
+                x1 = x2;
+                f1 = f2;
+                x2 = a + INV_PHI * (b - a);
+                f2 = self.probe(edge, x2, pose).depth;
+            }
+        }
+        let angle = (0.5 * (a + b)).rem_euclid(std::f64::consts::TAU);
+        self.probe(edge, angle, pose)
+    }
+}
+
+/// The smaller angle between two angles on a circle.
+pub fn angle_gap(a: f64, b: f64) -> f64 {
+    let d = (a - b).rem_euclid(std::f64::consts::TAU);
+    d.min(std::f64::consts::TAU - d)
+}

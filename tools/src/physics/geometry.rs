@@ -1,0 +1,162 @@
+//! Exact geometry of a chamfered peg and a chamfered bore.
+//!
+//! Both bodies are solids of revolution whose profiles are polylines in the
+//! half-plane (ρ, z) (ρ = distance from the body's axis). The signed distance of a
+//! 3-D point to such a solid is the 2-D signed distance of its (ρ, z) to the
+//! profile: exact, with no mesh, so the 15 µm radial clearance is resolved to
+//! rounding. Contacts (see `contact`) happen where an edge circle of one body (a
+//! convex corner of its profile) enters the other body.
+//!
+//! World frame: the hole's axis is z, its top face is z = 0, the bore goes down to
+//! z = −depth. Peg frame: origin at the centre of the peg's tip face, z up the peg
+//! (the tip frame of `shared::frames`).
+
+use nalgebra::{Vector2, Vector3};
+
+/// Peg and hole dimensions (m). Defaults: the paper's test bed.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Geometry {
+    /// Peg diameter (25.370 mm).
+    pub peg_diameter: f64,
+    /// Peg length from tip face to the sensor flange side.
+    pub peg_length: f64,
+    /// Peg tip chamfer (45°) width; 0 for a sharp tip.
+    pub peg_chamfer: f64,
+    /// Hole (bore) diameter (25.400 mm).
+    pub hole_diameter: f64,
+    /// Hole entrance chamfer (45°) width (1 mm).
+    pub hole_chamfer: f64,
+    /// Bore depth from the top face to the bottom.
+    pub hole_depth: f64,
+}
+
+impl Default for Geometry {
+    fn default() -> Self {
+        Self {
+            peg_diameter: 25.370e-3,
+            peg_length: 60e-3,
+            peg_chamfer: 0.0,
+            hole_diameter: 25.400e-3,
+            hole_chamfer: 1.0e-3,
+            hole_depth: 30e-3,
+        }
+    }
+}
+
+impl Geometry {
+    /// Diametral clearance `D − d`.
+    pub fn clearance(&self) -> f64 {
+        self.hole_diameter - self.peg_diameter
+    }
+
+    /// The hole as a profile, and the peg as a profile.
+    pub fn profiles(&self) -> (Profile, Profile) {
+        let big_r = self.hole_diameter / 2.0;
+        let c = self.hole_chamfer;
+        let far = big_r * 100.0;
+        let hole = Profile::new(&[
+            [far, 0.0],
+            [big_r + c, 0.0],
+            [big_r, -c],
+            [big_r, -self.hole_depth],
+            [0.0, -self.hole_depth],
+        ]);
+        let r = self.peg_diameter / 2.0;
+        let cp = self.peg_chamfer;
+        let mut peg = vec![[0.0, 0.0], [r - cp, 0.0]];
+        if cp > 0.0 {
+            peg.push([r, cp]);
+        }
+        peg.extend([[r, self.peg_length], [0.0, self.peg_length]]);
+        (hole, Profile::new(&peg))
+    }
+}
+
+/// A polyline in the (ρ, z) half-plane bounding a solid of revolution.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Profile {
+    points: Vec<Vector2<f64>>,
+}
+
+/// The nearest boundary point of a profile to a query, in 2-D.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Nearest {
+    /// Distance to the boundary (≥ 0).
+    pub distance: f64,
+    /// Unit direction from the boundary point to the query (the outward normal
+    /// where the query is outside), in (ρ, z).
+    pub direction: Vector2<f64>,
+}
+
+impl Profile {
+    fn new(points: &[[f64; 2]]) -> Self {
+        Self {
+            points: points.iter().map(|p| Vector2::new(p[0], p[1])).collect(),
+        }
+    }
+
+    /// The profile's vertices.
+    pub fn vertices(&self) -> &[Vector2<f64>] {
+        &self.points
+    }
+
+    /// Distance from `q` to the polyline and the direction away from it.
+    pub fn nearest(&self, q: Vector2<f64>) -> Nearest {
+        let mut best = Nearest {
+            distance: f64::INFINITY,
+            direction: Vector2::new(0.0, 1.0),
+        };
+        for w in self.points.windows(2) {
+            let (a, b) = (w[0], w[1]);
+            let ab = b - a;
+            let t = ((q - a).dot(&ab) / ab.norm_squared()).clamp(0.0, 1.0);
+            let p = a + ab * t;
+            let d = (q - p).norm();
+            if d < best.distance {
+                // On the boundary itself, take the segment's normal (right-hand side).
+                let direction = if d > 1e-15 { (q - p) / d } else { Vector2::new(ab.y, -ab.x).normalize() };
+                best = Nearest { distance: d, direction };
+            }
+        }
+        best
+    }
+}
+
+/// A point in a body's own frame as (ρ, z), with the unit radial direction.
+pub fn to_profile_coords(p: &Vector3<f64>) -> (Vector2<f64>, Vector3<f64>) {
+    let rho = (p.x * p.x + p.y * p.y).sqrt();
+    let radial = if rho > 1e-15 { Vector3::new(p.x / rho, p.y / rho, 0.0) } else { Vector3::x() };
+    (Vector2::new(rho, p.z), radial)
+}
+
+/// A (ρ, z) direction turned back into 3-D at the given radial direction.
+pub fn from_profile_direction(d: &Vector2<f64>, radial: &Vector3<f64>) -> Vector3<f64> {
+    radial * d.x + Vector3::z() * d.y
+}
+
+/// Signed distance to the hole's solid (negative inside the material) and the unit
+/// normal pointing out of the material, for a world point.
+pub fn hole_sdf(geometry: &Geometry, hole: &Profile, p: &Vector3<f64>) -> (f64, Vector3<f64>) {
+    let (q, radial) = to_profile_coords(p);
+    let n = hole.nearest(q);
+    let big_r = geometry.hole_diameter / 2.0;
+    let c = geometry.hole_chamfer;
+    // Air: above the top face, or inside the cavity (under the chamfer or bore wall).
+    let wall = if q.y >= -c { big_r + c + q.y } else { big_r };
+    let in_air = q.y > 0.0 || (q.y > -geometry.hole_depth && q.x < wall);
+    let sign = if in_air { 1.0 } else { -1.0 };
+    (sign * n.distance, from_profile_direction(&(n.direction * sign), &radial))
+}
+
+/// Signed distance to the peg's solid (negative inside) and the outward unit
+/// normal, for a point in the peg frame.
+pub fn peg_sdf(geometry: &Geometry, peg: &Profile, p: &Vector3<f64>) -> (f64, Vector3<f64>) {
+    let (q, radial) = to_profile_coords(p);
+    let n = peg.nearest(q);
+    let r = geometry.peg_diameter / 2.0;
+    let cp = geometry.peg_chamfer;
+    let radius_here = if q.y < cp { r - cp + q.y } else { r };
+    let inside = q.y >= 0.0 && q.y <= geometry.peg_length && q.x <= radius_here;
+    let sign = if inside { -1.0 } else { 1.0 };
+    (sign * n.distance, from_profile_direction(&(n.direction * sign), &radial))
+}

@@ -1,0 +1,11 @@
+//! Peg-in-hole contact physics for the virtual cell, in f64.
+//!
+//! - [`geometry`]: the chamfered peg and bore as exact solids of revolution;
+//! - [`contact`]: edge-circle contacts found on the exact signed distances;
+//! - [`sim`]: the peg as a rigid body held by the flange through the compliance of
+//!   grasp, sensor and robot; compliant Hunt–Crossley normal contact with Coulomb
+//!   stick/slip friction; the robot as a stiff, non-backdrivable position servo.
+
+pub mod contact;
+pub mod geometry;
+pub mod sim;

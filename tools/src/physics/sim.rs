@@ -1,0 +1,425 @@
+//! The dynamics: a rigid peg, held at its sensor end by the robot through a 6-DoF
+//! spring-damper (grasp + sensor + robot compliance), touching the hole through
+//! compliant contacts with Coulomb friction; the robot a stiff position servo that
+//! contact forces cannot push back (non-backdrivable).
+//!
+//! Integration is semi-implicit (symplectic) Euler in substeps of at most 0.1 ms:
+//! velocities from forces first, then positions from the new velocities, which
+//! does not gain energy on the stiff springs the way explicit Euler does.
+//!
+//! Friction is stick/slip with a tangential spring per contact ("anchor"): a
+//! sticking contact holds its point like a stiff spring (so a wedged peg really
+//! stays wedged, instead of creeping as with velocity-regularised friction); when
+//! the spring force would leave the friction cone the anchor slides so that the
+//! force sits on the cone. Anchors follow their contact from substep to substep
+//! by edge and angle.
+
+use std::collections::VecDeque;
+
+use nalgebra::{Isometry3, Matrix3, Point3, Translation3, UnitQuaternion, Vector3};
+
+use super::contact::{Contact, ContactModel, Feature, angle_gap};
+use super::geometry::Geometry;
+
+/// Normal and tangential contact law.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ContactParams {
+    /// Normal stiffness k (N/m): Al–Al Hertz estimates give 1e6–1e7.
+    pub stiffness: f64,
+    /// Hunt–Crossley damping α (s/m): `F_n = k δ (1 + 1.5 α δ̇)`.
+    pub hunt_crossley: f64,
+    /// Coulomb friction coefficient μ (dry Al–Al: 0.2–1.0).
+    pub friction: f64,
+    /// Tangential (stick) stiffness, N/m.
+    pub tangential_stiffness: f64,
+}
+
+impl Default for ContactParams {
+    fn default() -> Self {
+        Self {
+            stiffness: 5e6,
+            hunt_crossley: 5.0,
+            friction: 0.3,
+            tangential_stiffness: 5e6,
+        }
+    }
+}
+
+/// The compliance between flange and peg (grasp, sensor and robot), in the peg frame.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct JointParams {
+    /// Lateral stiffness (x, y), N/m.
+    pub lateral: f64,
+    /// Axial stiffness (z), N/m.
+    pub axial: f64,
+    /// Tilt stiffness (about x, y), N·m/rad.
+    pub tilt: f64,
+    /// Twist stiffness (about z), N·m/rad.
+    pub twist: f64,
+    /// Damping ratio of each axis with the peg's mass or inertia.
+    pub damping_ratio: f64,
+}
+
+impl Default for JointParams {
+    fn default() -> Self {
+        Self {
+            lateral: 5e5,
+            axial: 1e6,
+            tilt: 300.0,
+            twist: 300.0,
+            damping_ratio: 0.7,
+        }
+    }
+}
+
+/// The robot's position servo: commands take effect after a latency and are
+/// followed by a critically damped second-order response of limited bandwidth.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ServoParams {
+    /// Latency from command to servo target, s (FANUC: a few 8 ms cycles).
+    pub latency: f64,
+    /// Bandwidth, Hz.
+    pub bandwidth_hz: f64,
+}
+
+impl Default for ServoParams {
+    fn default() -> Self {
+        Self {
+            latency: 0.016,
+            bandwidth_hz: 25.0,
+        }
+    }
+}
+
+/// Everything that defines a virtual cell's physics.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct CellConfig {
+    /// Peg and hole.
+    pub geometry: Geometry,
+    /// Contact law.
+    pub contact: ContactParams,
+    /// Flange–peg compliance. All-zero stiffness means a free peg.
+    pub joint: JointParams,
+    /// Robot servo.
+    pub servo: ServoParams,
+    /// Peg (plus sensor tool side) mass, kg.
+    pub peg_mass: f64,
+    /// Gravity along −z, m/s².
+    pub gravity: f64,
+    /// Integration substep, s (≤ 1e-4).
+    pub substep: f64,
+}
+
+impl Default for CellConfig {
+    fn default() -> Self {
+        Self {
+            geometry: Geometry::default(),
+            contact: ContactParams::default(),
+            joint: JointParams::default(),
+            servo: ServoParams::default(),
+            peg_mass: 0.1,
+            gravity: 9.81,
+            substep: 5e-5,
+        }
+    }
+}
+
+/// A contact with its friction anchor and the force it applied last substep.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ActiveContact {
+    /// Geometry of the contact.
+    pub contact: Contact,
+    /// Tangential spring displacement (world, m).
+    pub anchor: Vector3<f64>,
+    /// Normal force magnitude, N.
+    pub normal_force: f64,
+    /// Tangential force (world), N.
+    pub friction_force: Vector3<f64>,
+    /// True while the contact sticks.
+    pub sticking: bool,
+}
+
+/// The robot's servo state.
+#[derive(Clone, Debug)]
+struct Servo {
+    pending: VecDeque<(f64, Isometry3<f64>)>,
+    target: Isometry3<f64>,
+    pose: Isometry3<f64>,
+    linear: Vector3<f64>,
+    angular: Vector3<f64>,
+}
+
+/// The virtual cell's mechanics.
+#[derive(Clone, Debug)]
+pub struct Cell {
+    config: CellConfig,
+    model: ContactModel,
+    time: f64,
+    /// The peg's tip frame in the world.
+    pose: Isometry3<f64>,
+    /// Velocity of the centre of mass, world.
+    linear: Vector3<f64>,
+    /// Angular velocity, world.
+    angular: Vector3<f64>,
+    inertia: Matrix3<f64>,
+    servo: Servo,
+    contacts: Vec<ActiveContact>,
+    scratch: Vec<Contact>,
+    joint_wrench: (Vector3<f64>, Vector3<f64>),
+}
+
+fn isotropic_xy(xy: f64, z: f64) -> Matrix3<f64> {
+    Matrix3::from_diagonal(&Vector3::new(xy, xy, z))
+}
+
+impl Cell {
+    /// A cell with the sensor origin (the top of the peg) mounted at `mount` and the
+    /// peg hanging there at rest.
+    pub fn new(config: CellConfig, mount: Isometry3<f64>) -> Self {
+        let g = &config.geometry;
+        let (r, l, m) = (g.peg_diameter / 2.0, g.peg_length, config.peg_mass);
+        let inertia = Matrix3::from_diagonal(&Vector3::new(
+            m * (3.0 * r * r + l * l) / 12.0,
+            m * (3.0 * r * r + l * l) / 12.0,
+            m * r * r / 2.0,
+        ));
+        let pose = mount * Translation3::new(0.0, 0.0, -l);
+        Self {
+            config,
+            model: ContactModel::new(config.geometry),
+            time: 0.0,
+            pose,
+            linear: Vector3::zeros(),
+            angular: Vector3::zeros(),
+            inertia,
+            servo: Servo {
+                pending: VecDeque::new(),
+                target: mount,
+                pose: mount,
+                linear: Vector3::zeros(),
+                angular: Vector3::zeros(),
+            },
+            contacts: Vec::new(),
+            scratch: Vec::new(),
+            joint_wrench: (Vector3::zeros(), Vector3::zeros()),
+        }
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &CellConfig {
+        &self.config
+    }
+
+    /// The contact model (geometry queries).
+    pub fn model(&self) -> &ContactModel {
+        &self.model
+    }
+
+    /// Simulated time, s.
+    pub fn time(&self) -> f64 {
+        self.time
+    }
+
+    /// The peg's tip frame in the world.
+    pub fn peg_pose(&self) -> Isometry3<f64> {
+        self.pose
+    }
+
+    /// Where the robot currently holds the sensor origin.
+    pub fn mount_pose(&self) -> Isometry3<f64> {
+        self.servo.pose
+    }
+
+    /// Depth of the tip centre below the hole's top face, m.
+    pub fn insertion_depth(&self) -> f64 {
+        -self.pose.translation.z
+    }
+
+    /// The contacts of the last substep.
+    pub fn contacts(&self) -> &[ActiveContact] {
+        &self.contacts
+    }
+
+    /// Sets the peg's pose and velocity directly (tests, initial conditions).
+    pub fn place_peg(&mut self, pose: Isometry3<f64>, linear: Vector3<f64>, angular: Vector3<f64>) {
+        self.pose = pose;
+        self.linear = linear;
+        self.angular = angular;
+        self.contacts.clear();
+    }
+
+    /// Commands where the sensor origin should go; the servo takes it up after
+    /// its latency.
+    pub fn command_mount(&mut self, target: Isometry3<f64>) {
+        let at = self.time + self.config.servo.latency;
+        self.servo.pending.push_back((at, target));
+    }
+
+    /// What the F/T sensor reads: the wrench the peg exerts on the flange side,
+    /// i.e. the load from the environment (and gravity) on the peg, at the sensor
+    /// origin, in the sensor (= peg) frame: `[F; M]`, N and N·m.
+    pub fn sensor_wrench(&self) -> [f64; 6] {
+        let rt = self.pose.rotation.inverse();
+        let f = rt * -self.joint_wrench.0;
+        let m = rt * -self.joint_wrench.1;
+        [f.x, f.y, f.z, m.x, m.y, m.z]
+    }
+
+    /// Kinetic + gravitational + elastic (joint and contact) energy, J.
+    pub fn energy(&self) -> f64 {
+        let m = self.config.peg_mass;
+        let rot = self.pose.rotation.to_rotation_matrix();
+        let inertia_w = rot.matrix() * self.inertia * rot.matrix().transpose();
+        let kinetic = 0.5 * m * self.linear.norm_squared() + 0.5 * self.angular.dot(&(inertia_w * self.angular));
+        let gravity = m * self.config.gravity * self.com().z;
+        let contact: f64 = self
+            .contacts
+            .iter()
+            .map(|c| {
+                0.5 * self.config.contact.stiffness * c.contact.depth.powi(2)
+                    + 0.5 * self.config.contact.tangential_stiffness * c.anchor.norm_squared()
+            })
+            .sum();
+        let (e_p, e_r) = self.joint_error();
+        let j = &self.config.joint;
+        let rt = self.pose.rotation.inverse();
+        let (lp, lr) = (rt * e_p, rt * e_r);
+        let joint = 0.5 * (j.lateral * (lp.x * lp.x + lp.y * lp.y) + j.axial * lp.z * lp.z)
+            + 0.5 * (j.tilt * (lr.x * lr.x + lr.y * lr.y) + j.twist * lr.z * lr.z);
+        kinetic + gravity + contact + joint
+    }
+
+    fn com(&self) -> Vector3<f64> {
+        (self.pose * Point3::new(0.0, 0.0, self.config.geometry.peg_length / 2.0)).coords
+    }
+
+    fn attachment(&self) -> Vector3<f64> {
+        (self.pose * Point3::new(0.0, 0.0, self.config.geometry.peg_length)).coords
+    }
+
+    /// Position and rotation (axis-angle) of the mount relative to the peg's attachment.
+    fn joint_error(&self) -> (Vector3<f64>, Vector3<f64>) {
+        let e_p = self.servo.pose.translation.vector - self.attachment();
+        let e_r = (self.servo.pose.rotation * self.pose.rotation.inverse()).scaled_axis();
+        (e_p, e_r)
+    }
+
+    /// Advances by `duration` seconds in whole substeps.
+    pub fn advance(&mut self, duration: f64) {
+        let n = (duration / self.config.substep).round().max(1.0) as usize;
+        let dt = duration / n as f64;
+        for _ in 0..n {
+            self.substep(dt);
+        }
+    }
+
+    fn substep(&mut self, dt: f64) {
+        self.step_servo(dt);
+        let m = self.config.peg_mass;
+        let com = self.com();
+        let rot = self.pose.rotation.to_rotation_matrix();
+        let r = rot.matrix();
+
+        // The joint: a spring-damper between the mount and the peg's sensor end.
+        let j = self.config.joint;
+        let k_lin = r * isotropic_xy(j.lateral, j.axial) * r.transpose();
+        let k_rot = r * isotropic_xy(j.tilt, j.twist) * r.transpose();
+        let inertia_w = r * self.inertia * r.transpose();
+        let arm = self.attachment() - com;
+        let inertia_at_end = self.inertia[(0, 0)] + m * arm.norm_squared();
+        let c_lin = r * isotropic_xy(2.0 * j.damping_ratio * (j.lateral * m).sqrt(), 2.0 * j.damping_ratio * (j.axial * m).sqrt()) * r.transpose();
+        let c_rot = r
+            * isotropic_xy(
+                2.0 * j.damping_ratio * (j.tilt * inertia_at_end).sqrt(),
+                2.0 * j.damping_ratio * (j.twist * self.inertia[(2, 2)]).sqrt(),
+            )
+            * r.transpose();
+        let (e_p, e_r) = self.joint_error();
+        let v_end = self.linear + self.angular.cross(&arm);
+        let f_joint = k_lin * e_p + c_lin * (self.servo.linear - v_end);
+        let t_joint = k_rot * e_r + c_rot * (self.servo.angular - self.angular);
+        self.joint_wrench = (f_joint, t_joint);
+
+        let mut force = f_joint + Vector3::new(0.0, 0.0, -m * self.config.gravity);
+        let mut torque = t_joint + arm.cross(&f_joint);
+
+        // Contacts, with friction anchors carried over from the last substep.
+        self.scratch.clear();
+        self.model.contacts(&self.pose, &mut self.scratch);
+        let p = self.config.contact;
+        let previous = std::mem::take(&mut self.contacts);
+        for c in &self.scratch {
+            let lever = c.point - com;
+            let v_point = self.linear + self.angular.cross(&lever);
+            let v_n = v_point.dot(&c.normal);
+            let rate = -v_n; // penetration rate
+            let normal_force = (p.stiffness * c.depth * (1.0 + 1.5 * p.hunt_crossley * rate)).max(0.0);
+            let v_t = v_point - c.normal * v_n;
+            let carried = previous
+                .iter()
+                .find(|o| o.contact.feature == c.feature && angle_gap(o.contact.angle, c.angle) < 0.3)
+                .map_or(Vector3::zeros(), |o| o.anchor);
+            let mut anchor = carried - c.normal * carried.dot(&c.normal) + v_t * dt;
+            let damping = 2.0 * (p.tangential_stiffness * m).sqrt() * 0.5;
+            let mut friction = -anchor * p.tangential_stiffness - v_t * damping;
+            let limit = p.friction * normal_force;
+            let sticking = friction.norm() <= limit;
+            if !sticking {
+                friction *= limit / friction.norm();
+                anchor = -friction / p.tangential_stiffness;
+            }
+            let f = c.normal * normal_force + friction;
+            force += f;
+            torque += lever.cross(&f);
+            self.contacts.push(ActiveContact {
+                contact: *c,
+                anchor,
+                normal_force,
+                friction_force: friction,
+                sticking,
+            });
+        }
+
+        // Semi-implicit Euler: velocities first, then positions with the new velocities.
+        self.linear += force * (dt / m);
+        let gyro = self.angular.cross(&(inertia_w * self.angular));
+        if let Some(inv) = inertia_w.try_inverse() {
+            self.angular += inv * (torque - gyro) * dt;
+        }
+        let new_com = com + self.linear * dt;
+        let new_rot = UnitQuaternion::from_scaled_axis(self.angular * dt) * self.pose.rotation;
+        let half = Vector3::new(0.0, 0.0, self.config.geometry.peg_length / 2.0);
+        self.pose = Isometry3::from_parts(Translation3::from(new_com - new_rot * half), new_rot);
+        self.time += dt;
+    }
+
+    fn step_servo(&mut self, dt: f64) {
+        let s = &mut self.servo;
+        while let Some((at, target)) = s.pending.front() {
+            if *at > self.time {
+                break;
+            }
+            s.target = *target;
+            s.pending.pop_front();
+        }
+        let wn = std::f64::consts::TAU * self.config.servo.bandwidth_hz;
+        let e_p = s.target.translation.vector - s.pose.translation.vector;
+        let e_r = (s.target.rotation * s.pose.rotation.inverse()).scaled_axis();
+        s.linear += (e_p * wn * wn - s.linear * 2.0 * wn) * dt;
+        s.angular += (e_r * wn * wn - s.angular * 2.0 * wn) * dt;
+        s.pose = Isometry3::from_parts(
+            Translation3::from(s.pose.translation.vector + s.linear * dt),
+            UnitQuaternion::from_scaled_axis(s.angular * dt) * s.pose.rotation,
+        );
+    }
+}
+
+/// A feature's name for reports.
+pub fn feature_name(f: Feature) -> &'static str {
+    match f {
+        Feature::PegTipRim => "peg tip rim",
+        Feature::PegChamferRim => "peg chamfer rim",
+        Feature::HoleTopCorner => "hole top corner",
+        Feature::HoleBoreCorner => "bore entrance edge",
+    }
+}

@@ -164,7 +164,13 @@ fn main() {
                     })
                     .collect())
             } else {
-                Err(String::from_utf8_lossy(&out.stderr).trim().to_string())
+                let err = String::from_utf8_lossy(&out.stderr);
+                let err = err.trim();
+                // The script's own message already says "peer NOT RUN".
+                Err(err
+                    .strip_prefix("peer NOT RUN: ")
+                    .unwrap_or(err)
+                    .to_string())
             }
         });
     let _ = std::fs::remove_dir_all(&dir);

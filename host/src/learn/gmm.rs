@@ -24,7 +24,6 @@
 //! velocity variance of (1 mm/s)² = 1e-6 would be swamped by `reg_covar`.
 //!
 //! Degenerate data gives a typed [`FitError`], never a NaN model (docs/learning.md).
-#![allow(non_snake_case)]
 
 use nalgebra::{Cholesky, SMatrix};
 use rand::rngs::StdRng;

@@ -5,8 +5,11 @@ use rand::Rng;
 
 use super::gmm::{D, FitError, Sample, in_parallel};
 
-/// Lloyd iterations per restart at most; they stop earlier when no label changes.
-const MAX_LLOYD_ITERATIONS: usize = 100;
+/// Lloyd iterations per restart at most (scikit-learn's `max_iter` for KMeans).
+const MAX_LLOYD_ITERATIONS: usize = 300;
+/// Convergence on the centres' total squared shift, relative to the mean channel
+/// variance (scikit-learn's `tol`).
+const LLOYD_TOLERANCE: f64 = 1e-4;
 
 /// One K-means solution.
 #[derive(Clone, Debug, PartialEq)]
@@ -73,51 +76,64 @@ fn seed_centres(data: &[Sample], k: usize, rng: &mut impl Rng) -> Result<Vec<Sam
     Ok(centres)
 }
 
-/// Lloyd's iterations from the given centres. A cluster that loses all its samples
-/// is re-seeded at the sample farthest from its centre (the documented repair).
+/// Each sample's nearest centre and squared distance.
+fn assign(data: &[Sample], centres: &[Sample], threads: usize) -> Vec<(usize, f64)> {
+    in_parallel(data, threads, |chunk| {
+        chunk
+            .iter()
+            .map(|x| nearest(x, centres))
+            .collect::<Vec<_>>()
+    })
+    .concat()
+}
+
+/// Lloyd's iterations from the given centres, until no label changes or the centres
+/// move less than scikit-learn's tolerance (`Σ |Δc|² ≤ 1e-4 ×` the mean channel
+/// variance). A cluster that loses all its samples is re-seeded at the sample farthest
+/// from its centre (the documented repair).
 fn lloyd(data: &[Sample], mut centres: Vec<Sample>, threads: usize) -> Clustering {
     let k = centres.len();
-    let mut labels = vec![usize::MAX; data.len()];
-    let mut inertia = f64::INFINITY;
+    let n = data.len() as f64;
+    let mean: Sample = core::array::from_fn(|j| data.iter().map(|x| x[j]).sum::<f64>() / n);
+    let mean_variance =
+        data.iter().map(|x| squared_distance(x, &mean)).sum::<f64>() / (n * D as f64);
+    let tolerance = LLOYD_TOLERANCE * mean_variance;
+    let mut assigned = assign(data, &centres, threads);
     for _ in 0..MAX_LLOYD_ITERATIONS {
-        let assigned: Vec<(usize, f64)> = in_parallel(data, threads, |chunk| {
-            chunk
-                .iter()
-                .map(|x| nearest(x, &centres))
-                .collect::<Vec<_>>()
-        })
-        .concat();
-        let changed = assigned.iter().zip(&labels).any(|((l, _), old)| l != old);
-        labels = assigned.iter().map(|a| a.0).collect();
-        inertia = assigned.iter().map(|a| a.1).sum();
-        if !changed {
-            break;
-        }
         let mut sums = vec![[0.0; D]; k];
         let mut counts = vec![0usize; k];
-        for (x, &l) in data.iter().zip(&labels) {
+        for (x, &(l, _)) in data.iter().zip(&assigned) {
             counts[l] += 1;
             for (s, v) in sums[l].iter_mut().zip(x) {
                 *s += v;
             }
         }
+        let mut shift = 0.0;
         for c in 0..k {
-            if counts[c] == 0 {
+            let moved = if counts[c] == 0 {
                 let far = assigned
                     .iter()
                     .enumerate()
                     .max_by(|a, b| a.1.1.total_cmp(&b.1.1))
                     .map_or(0, |(i, _)| i);
-                centres[c] = data[far];
+                data[far]
             } else {
-                centres[c] = core::array::from_fn(|j| sums[c][j] / counts[c] as f64);
-            }
+                core::array::from_fn(|j| sums[c][j] / counts[c] as f64)
+            };
+            shift += squared_distance(&moved, &centres[c]);
+            centres[c] = moved;
+        }
+        let next = assign(data, &centres, threads);
+        let changed = next.iter().zip(&assigned).any(|(a, b)| a.0 != b.0);
+        assigned = next;
+        if !changed || shift <= tolerance {
+            break;
         }
     }
     Clustering {
         centres,
-        labels,
-        inertia,
+        labels: assigned.iter().map(|a| a.0).collect(),
+        inertia: assigned.iter().map(|a| a.1).sum(),
     }
 }
 

@@ -117,6 +117,25 @@ fn fit_predict_and_score_round_trip() {
             }
         }
     }
+    // Projected onto Theorem 1's structure, the learned model passes the stability report.
+    let stable = d.join("stable.json");
+    let (code, out, err) = pegctl(&[
+        "learn",
+        "fit",
+        s(&samples),
+        "--components",
+        "3",
+        "--seed",
+        "4",
+        "--theorem1-structure",
+        "--out",
+        s(&stable),
+    ]);
+    assert_eq!(code, 0, "{out}{err}");
+    let (code, out, _) = pegctl(&["model", "report", s(&stable)]);
+    assert_eq!(code, 0, "{out}");
+    assert!(out.contains("verdict: STABLE"), "{out}");
+
     // A wrench no component can explain (f32 distances overflow): an error naming its line.
     let far = d.join("far.csv");
     std::fs::write(&far, "Fx,Fy,Fz,Mx,My,Mz\n0,0,1,0,0,0\n1e30,0,0,0,0,0\n").unwrap();

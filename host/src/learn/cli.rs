@@ -9,7 +9,7 @@ use shared::gmr::CELL_CAPACITY;
 
 use super::csv::{self, Table};
 use super::gmm::{self, EmOptions, FitOptions, Progress, Regression64};
-use super::{JOINT_CHANNELS, VELOCITY_CHANNELS, WRENCH_CHANNELS, dtw};
+use super::{JOINT_CHANNELS, VELOCITY_CHANNELS, WRENCH_CHANNELS, dtw, structure};
 use crate::model::ModelFile;
 
 type CliResult = Result<ExitCode, Box<dyn std::error::Error>>;
@@ -51,6 +51,10 @@ pub enum LearnCommand {
         /// Threads (default: all cores).
         #[arg(long, default_value_t = gmm::default_threads())]
         threads: usize,
+        /// Project every component onto Theorem 1's structure: no M_z column in its
+        /// admittance, zero preload (see docs/learning.md).
+        #[arg(long)]
+        theorem1_structure: bool,
     },
     /// Corrective velocities for tip wrenches through a model (CSV in, CSV out).
     ///
@@ -129,6 +133,7 @@ pub fn run(cmd: LearnCommand) -> CliResult {
             tol,
             reg_covar,
             threads,
+            theorem1_structure,
         } => {
             let options = FitOptions {
                 components: components.into(),
@@ -141,7 +146,7 @@ pub fn run(cmd: LearnCommand) -> CliResult {
                     threads: threads.max(1),
                 },
             };
-            fit(&samples, &out, &options, bic)
+            fit(&samples, &out, &options, bic, theorem1_structure)
         }
         LearnCommand::Predict {
             model,
@@ -222,7 +227,13 @@ fn progress_bar() -> (indicatif::ProgressBar, impl FnMut(Progress)) {
     (bar, observe)
 }
 
-fn fit(samples: &Path, out: &Path, options: &FitOptions, bic: Option<(usize, usize)>) -> CliResult {
+fn fit(
+    samples: &Path,
+    out: &Path,
+    options: &FitOptions,
+    bic: Option<(usize, usize)>,
+    theorem1_structure: bool,
+) -> CliResult {
     let data = read_samples(samples)?;
     let (bar, mut observe) = progress_bar();
     let fitted = match bic {
@@ -275,7 +286,19 @@ fn fit(samples: &Path, out: &Path, options: &FitOptions, bic: Option<(usize, usi
         },
         result.mean_log_likelihood
     );
-    let file = ModelFile::new(provenance, result.mixture);
+    let (mixture, provenance) = if theorem1_structure {
+        let projected = structure::theorem1_structure(&result.mixture)?;
+        let ll = gmm::mean_log_likelihood(&projected, &data, options.em.threads)?;
+        println!(
+            "projected onto Theorem 1's structure (no M_z column, zero preload): mean log-likelihood {ll:.6} per sample"
+        );
+        let note =
+            format!("{provenance}; projected onto Theorem 1's structure: mean log-likelihood {ll}");
+        (projected, note)
+    } else {
+        (result.mixture, provenance)
+    };
+    let file = ModelFile::new(provenance, mixture);
     // Never write a model the cell cannot run.
     file.compile(out)?;
     file.save(out)?;

@@ -23,6 +23,7 @@ pub mod gmm;
 pub mod kinematics;
 pub mod kmeans;
 pub mod pipeline;
+pub mod structure;
 pub mod trim;
 
 /// Names of the joint channels, in the order of `shared::gmr::JointGaussian`.

@@ -1,0 +1,131 @@
+//! An optional projection of a fitted mixture onto the structure Theorem 1 asks of
+//! every damper (docs/conventions.md, "The 6-D embedding"):
+//!
+//! - no `M_z` column in `A^i`: with `ω_z` undriven, any dependence of a driven
+//!   velocity on `M_z` makes `K_P A6^i K_d` indefinite, failing (15);
+//! - zero preload `b^i = μ_ẋ^i − A^i μ_w^i`, so that `μ̄(w) = Σ h^i b^i = 0` for every
+//!   wrench (14).
+//!
+//! EM never produces either exactly (noise correlates every channel a little). The
+//! projection keeps each component's weight, wrench mean and wrench covariance (so the
+//! responsibilities `h^i(w)` are unchanged), replaces `A^i` by the regression of the
+//! velocity on the wrench without `M_z` (`Σ_ẋw' Σ_w'w'⁻¹`, `w'` = the other five
+//! channels), sets `μ_ẋ^i = A^i μ_w^i`, and keeps that regression's residual
+//! covariance. The result is no longer the maximum-likelihood fit: `pegctl learn fit
+//! --theorem1-structure` reports the log-likelihood of the projected model.
+
+use nalgebra::{Cholesky, Matrix4, Matrix6, SMatrix, Vector6};
+use shared::gmr::{JointGaussian, VELOCITY_DIM, WRENCH_DIM};
+
+use super::gmm::FitError;
+
+/// Index of `M_z` in the wrench.
+const MZ: usize = 5;
+/// The wrench channels other than `M_z`.
+const KEPT: usize = WRENCH_DIM - 1;
+
+/// Every component with no `M_z` column in its admittance and zero preload (see the
+/// module docs).
+pub fn theorem1_structure(mixture: &[JointGaussian]) -> Result<Vec<JointGaussian>, FitError> {
+    mixture
+        .iter()
+        .enumerate()
+        .map(|(k, g)| {
+            let cov = SMatrix::<f64, 10, 10>::from_fn(|r, c| g.covariance[r][c]);
+            let sigma_w: Matrix6<f64> = cov.fixed_view::<6, 6>(0, 0).into_owned();
+            let sigma_vw = cov
+                .fixed_view::<VELOCITY_DIM, WRENCH_DIM>(WRENCH_DIM, 0)
+                .into_owned();
+            let sigma_v: Matrix4<f64> = cov
+                .fixed_view::<VELOCITY_DIM, VELOCITY_DIM>(WRENCH_DIM, WRENCH_DIM)
+                .into_owned();
+            let kept = |i: usize| if i < MZ { i } else { i + 1 };
+            let sigma_kept =
+                SMatrix::<f64, KEPT, KEPT>::from_fn(|r, c| sigma_w[(kept(r), kept(c))]);
+            let cross = SMatrix::<f64, VELOCITY_DIM, KEPT>::from_fn(|r, c| sigma_vw[(r, kept(c))]);
+            let chol =
+                Cholesky::new(sigma_kept).ok_or(FitError::NotPositiveDefinite { component: k })?;
+            // A' = Σ_ẋw' Σ_w'w'⁻¹ (4×5), by two triangular solves on the transpose.
+            let gain_kept = chol.solve(&cross.transpose()).transpose();
+            let mut gain = SMatrix::<f64, VELOCITY_DIM, WRENCH_DIM>::zeros();
+            for c in 0..KEPT {
+                gain.set_column(kept(c), &gain_kept.column(c));
+            }
+            // The restricted regression's residual: Σ_ẋ − A' Σ_w'ẋ (positive semidefinite).
+            let residual = sigma_v - gain_kept * cross.transpose();
+            let residual = (residual + residual.transpose()) * 0.5;
+            let mean_w: [f64; WRENCH_DIM] = core::array::from_fn(|j| g.mean[j]);
+            let mean_v = gain * Vector6::from(mean_w);
+            Ok(JointGaussian::from_admittance(
+                g.weight,
+                mean_w,
+                &sigma_w,
+                &gain,
+                [mean_v[0], mean_v[1], mean_v[2], mean_v[3]],
+                &residual,
+            ))
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use shared::gmr::CellGmr;
+
+    fn damper(with_mz: bool, preload: f64) -> JointGaussian {
+        let mut a = SMatrix::<f64, 4, 6>::zeros();
+        a[(0, 0)] = 2e-3;
+        a[(1, 1)] = 2e-3;
+        a[(2, 3)] = 0.5;
+        a[(3, 4)] = 0.5;
+        a[(0, 4)] = 1e-2;
+        if with_mz {
+            a[(2, 5)] = 0.2;
+        }
+        let mean_w = [1.0, -0.5, 5.0, 0.02, -0.01, 0.005];
+        let cov_w = Matrix6::from_fn(|r, c| if r == c { 1.0 + r as f64 } else { 0.1 }) * 0.1;
+        let mv = a * Vector6::from(mean_w);
+        JointGaussian::from_admittance(
+            0.5,
+            mean_w,
+            &cov_w,
+            &a,
+            [mv[0] + preload, mv[1], mv[2], mv[3]],
+            &(Matrix4::identity() * 1e-6),
+        )
+    }
+
+    #[test]
+    fn removes_the_mz_column_and_the_preload_keeping_the_wrench_marginal() {
+        let input = [damper(true, 3e-3), damper(false, -2e-3)];
+        let out = theorem1_structure(&input).unwrap();
+        let gmr = CellGmr::compile(&out).unwrap();
+        for (c, (before, after)) in gmr.components().zip(input.iter().zip(&out)) {
+            let a = c.admittance();
+            for r in 0..4 {
+                assert!(a[(r, MZ)].abs() < 1e-7, "M_z column {r}: {}", a[(r, MZ)]);
+            }
+            assert!(c.preload().norm() < 1e-6, "preload {}", c.preload().norm());
+            // The weight and the wrench marginal (hence h^i(w)) are untouched.
+            assert_eq!(after.weight, before.weight);
+            assert_eq!(after.mean[..6], before.mean[..6]);
+            for r in 0..6 {
+                assert_eq!(after.covariance[r][..6], before.covariance[r][..6]);
+            }
+        }
+    }
+
+    #[test]
+    fn a_damper_already_of_that_structure_is_unchanged() {
+        let g = damper(false, 0.0);
+        let out = theorem1_structure(std::slice::from_ref(&g)).unwrap();
+        for r in 0..10 {
+            assert!((out[0].mean[r] - g.mean[r]).abs() < 1e-12);
+            for c in 0..10 {
+                let scale = (g.covariance[r][r] * g.covariance[c][c]).sqrt();
+                assert!((out[0].covariance[r][c] - g.covariance[r][c]).abs() < 1e-10 * scale);
+            }
+        }
+    }
+}

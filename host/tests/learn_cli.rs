@@ -50,19 +50,22 @@ fn fit_predict_and_score_round_trip() {
     let data = gmm::sample_mixture(&small_truth(), 1500, &mut rng).unwrap();
     let samples = d.join("samples.csv");
     csv::write(Some(&samples), &JOINT_CHANNELS, &data).unwrap();
+    let fit = |out: &Path, extra: &[&str]| {
+        let args = [
+            "learn",
+            "fit",
+            s(&samples),
+            "--components",
+            "3",
+            "--seed",
+            "4",
+        ];
+        let (code, stdout, err) = pegctl(&[&args[..], extra, &["--out", s(out)]].concat());
+        assert_eq!(code, 0, "{stdout}{err}");
+        stdout
+    };
     let model = d.join("model.json");
-    let (code, out, err) = pegctl(&[
-        "learn",
-        "fit",
-        s(&samples),
-        "--components",
-        "3",
-        "--seed",
-        "4",
-        "--out",
-        s(&model),
-    ]);
-    assert_eq!(code, 0, "{out}{err}");
+    let out = fit(&model, &[]);
     assert!(out.contains("K = 3"), "{out}");
     let file = ModelFile::load(&model).unwrap();
     assert_eq!(file.mixture.len(), 3);
@@ -119,19 +122,7 @@ fn fit_predict_and_score_round_trip() {
     }
     // Projected onto Theorem 1's structure, the learned model passes the stability report.
     let stable = d.join("stable.json");
-    let (code, out, err) = pegctl(&[
-        "learn",
-        "fit",
-        s(&samples),
-        "--components",
-        "3",
-        "--seed",
-        "4",
-        "--theorem1-structure",
-        "--out",
-        s(&stable),
-    ]);
-    assert_eq!(code, 0, "{out}{err}");
+    fit(&stable, &["--theorem1-structure"]);
     let (code, out, _) = pegctl(&["model", "report", s(&stable)]);
     assert_eq!(code, 0, "{out}");
     assert!(out.contains("verdict: STABLE"), "{out}");

@@ -7,7 +7,10 @@ use tools::physics::sim::{Cell, CellConfig, JointParams};
 
 /// The peg's tip frame tilted by `theta` about y (its top leans towards +x), tip centre at (x, 0, z).
 fn tilted(theta: f64, x: f64, z: f64) -> Isometry3<f64> {
-    Isometry3::from_parts(Translation3::new(x, 0.0, z), UnitQuaternion::from_euler_angles(0.0, theta, 0.0))
+    Isometry3::from_parts(
+        Translation3::new(x, 0.0, z),
+        UnitQuaternion::from_euler_angles(0.0, theta, 0.0),
+    )
 }
 
 fn has_contact(model: &ContactModel, pose: &Isometry3<f64>, feature: Feature) -> bool {
@@ -30,18 +33,37 @@ fn two_point_contact_begins_at_whitneys_depth() {
         let expected = (2.0 * big_r - r * (theta.cos() + 1.0 / theta.cos())) / theta.tan();
         let x_tip = -big_r + r * theta.cos(); // trailing corner exactly on the left wall
         let (mut lo, mut hi) = (0.0, 0.05);
-        assert!(!has_contact(&model, &tilted(theta, x_tip, -c - lo), Feature::HoleBoreCorner));
-        assert!(has_contact(&model, &tilted(theta, x_tip, -c - hi), Feature::HoleBoreCorner));
+        assert!(!has_contact(
+            &model,
+            &tilted(theta, x_tip, -c - lo),
+            Feature::HoleBoreCorner
+        ));
+        assert!(has_contact(
+            &model,
+            &tilted(theta, x_tip, -c - hi),
+            Feature::HoleBoreCorner
+        ));
         while hi - lo > 1e-9 {
             let mid = 0.5 * (lo + hi);
-            if has_contact(&model, &tilted(theta, x_tip, -c - mid), Feature::HoleBoreCorner) {
+            if has_contact(
+                &model,
+                &tilted(theta, x_tip, -c - mid),
+                Feature::HoleBoreCorner,
+            ) {
                 hi = mid;
             } else {
                 lo = mid;
             }
         }
-        eprintln!("tilt {theta_deg}°: two-point onset at {:.4} mm (Whitney {:.4} mm)", hi * 1e3, expected * 1e3);
-        assert!((hi - expected).abs() < 1e-7, "tilt {theta_deg}°: {hi} vs {expected}");
+        eprintln!(
+            "tilt {theta_deg}°: two-point onset at {:.4} mm (Whitney {:.4} mm)",
+            hi * 1e3,
+            expected * 1e3
+        );
+        assert!(
+            (hi - expected).abs() < 1e-7,
+            "tilt {theta_deg}°: {hi} vs {expected}"
+        );
     }
 }
 
@@ -51,9 +73,22 @@ fn a_peg_dropped_on_a_flat_gains_no_energy() {
     // hole. With Hunt–Crossley damping and friction the energy can only fall; the
     // symplectic integrator's own oscillation of the energy is O(dt) and bounded,
     // so the check allows 1e-4 of the drop's energy.
-    let config = CellConfig { joint: JointParams { lateral: 0.0, axial: 0.0, tilt: 0.0, twist: 0.0, damping_ratio: 0.0 }, ..CellConfig::default() };
+    let config = CellConfig {
+        joint: JointParams {
+            lateral: 0.0,
+            axial: 0.0,
+            tilt: 0.0,
+            twist: 0.0,
+            damping_ratio: 0.0,
+        },
+        ..CellConfig::default()
+    };
     let mut cell = Cell::new(config, Isometry3::translation(0.05, 0.0, 0.1));
-    cell.place_peg(tilted(0.02, 0.05, 0.5e-3), Vector3::zeros(), Vector3::zeros());
+    cell.place_peg(
+        tilted(0.02, 0.05, 0.5e-3),
+        Vector3::zeros(),
+        Vector3::zeros(),
+    );
     let e0 = cell.energy();
     let drop_energy = config.peg_mass * config.gravity * 0.5e-3;
     let mut max_gain = f64::NEG_INFINITY;
@@ -64,9 +99,19 @@ fn a_peg_dropped_on_a_flat_gains_no_energy() {
         max_gain = max_gain.max(cell.energy() - e0);
     }
     assert!(touched, "the peg reached the face");
-    assert!(max_gain < 1e-4 * drop_energy, "energy rose by {max_gain:e} J (drop energy {drop_energy:e} J)");
-    assert!(cell.energy() < e0 - 0.5 * drop_energy, "the impact dissipated energy");
+    assert!(
+        max_gain < 1e-4 * drop_energy,
+        "energy rose by {max_gain:e} J (drop energy {drop_energy:e} J)"
+    );
+    assert!(
+        cell.energy() < e0 - 0.5 * drop_energy,
+        "the impact dissipated energy"
+    );
     // And it rests on the face: penetration of the order of weight / stiffness.
-    let tip_low = cell.contacts().iter().map(|c| c.contact.depth).fold(0.0, f64::max);
+    let tip_low = cell
+        .contacts()
+        .iter()
+        .map(|c| c.contact.depth)
+        .fold(0.0, f64::max);
     assert!(tip_low < 1e-6, "resting penetration {tip_low:e} m");
 }

@@ -145,23 +145,27 @@ impl ContactModel {
         let step = std::f64::consts::TAU / SAMPLES as f64;
         for edge in &self.edges {
             let reach = edge.radius * step / 2.0;
-            let depths: [f64; SAMPLES] = std::array::from_fn(|i| self.probe(edge, i as f64 * step, pose).depth);
+            let depths: [f64; SAMPLES] =
+                std::array::from_fn(|i| self.probe(edge, i as f64 * step, pose).depth);
             if depths.iter().all(|d| *d < -reach) {
                 continue; // nowhere on this edge can reach the other body
             }
-            let first = out.len();
+            let mut found: Vec<Contact> = Vec::new();
             for i in 0..SAMPLES {
-                let (prev, next) = (depths[(i + SAMPLES - 1) % SAMPLES], depths[(i + 1) % SAMPLES]);
+                let (prev, next) = (
+                    depths[(i + SAMPLES - 1) % SAMPLES],
+                    depths[(i + 1) % SAMPLES],
+                );
                 let d = depths[i];
                 if d < -reach || d < prev || d < next {
                     continue;
                 }
                 let c = self.refine(edge, i as f64 * step - step, i as f64 * step + step, pose);
-                let duplicate = out[first..].iter().any(|o| angle_gap(o.angle, c.angle) < 1e-4);
-                if c.depth > 0.0 && !duplicate {
-                    out.push(c);
+                if c.depth > 0.0 {
+                    found.push(c);
                 }
             }
+            merge_runs(&mut found, step, out);
         }
     }
 
@@ -190,6 +194,59 @@ impl ContactModel {
         let angle = (0.5 * (a + b)).rem_euclid(std::f64::consts::TAU);
         self.probe(edge, angle, pose)
     }
+}
+
+/// Turns the refined maxima of one edge into contacts. Neighbouring maxima (within
+/// 1.5 sample steps) belong to one contact region: a single bump keeps its deepest
+/// point; a flat run (a face lying on a face, where every sample is a maximum)
+/// keeps the points next to its two ends and its deepest point, so a line or area contact is carried
+/// by three points instead of one per sample (which would multiply the contact
+/// stiffness by the sample count and destabilise the integration).
+fn merge_runs(found: &mut [Contact], step: f64, out: &mut Vec<Contact>) {
+    if found.is_empty() {
+        return;
+    }
+    found.sort_by(|a, b| a.angle.total_cmp(&b.angle));
+    // Start the runs after the largest gap, so a run across angle 0 stays whole.
+    let n = found.len();
+    let gap_after = |i: usize| angle_gap(found[i].angle, found[(i + 1) % n].angle);
+    let start = (0..n)
+        .max_by(|&a, &b| gap_after(a).total_cmp(&gap_after(b)))
+        .map_or(0, |i| (i + 1) % n);
+    let mut run: Vec<Contact> = Vec::new();
+    let flush = |run: &mut Vec<Contact>, out: &mut Vec<Contact>| {
+        if let Some(deepest) = run
+            .iter()
+            .copied()
+            .max_by(|a, b| a.depth.total_cmp(&b.depth))
+        {
+            if run.len() >= 4 {
+                // The run's own ends sit where the edge leaves the face, next to the
+                // other body's corner, where the nearest-feature normal is ambiguous:
+                // carry the run by the points just inside them.
+                let (a, b) = (run[1], run[run.len() - 2]);
+                out.push(a);
+                if deepest != a && deepest != b {
+                    out.push(deepest);
+                }
+                out.push(b);
+            } else {
+                out.push(deepest);
+            }
+        }
+        run.clear();
+    };
+    for k in 0..n {
+        let c = found[(start + k) % n];
+        if run
+            .last()
+            .is_some_and(|last| angle_gap(last.angle, c.angle) > 1.5 * step)
+        {
+            flush(&mut run, out);
+        }
+        run.push(c);
+    }
+    flush(&mut run, out);
 }
 
 /// The smaller angle between two angles on a circle.

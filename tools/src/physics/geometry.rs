@@ -114,8 +114,15 @@ impl Profile {
             let d = (q - p).norm();
             if d < best.distance {
                 // On the boundary itself, take the segment's normal (right-hand side).
-                let direction = if d > 1e-15 { (q - p) / d } else { Vector2::new(ab.y, -ab.x).normalize() };
-                best = Nearest { distance: d, direction };
+                let direction = if d > 1e-15 {
+                    (q - p) / d
+                } else {
+                    Vector2::new(ab.y, -ab.x).normalize()
+                };
+                best = Nearest {
+                    distance: d,
+                    direction,
+                };
             }
         }
         best
@@ -125,7 +132,11 @@ impl Profile {
 /// A point in a body's own frame as (ρ, z), with the unit radial direction.
 pub fn to_profile_coords(p: &Vector3<f64>) -> (Vector2<f64>, Vector3<f64>) {
     let rho = (p.x * p.x + p.y * p.y).sqrt();
-    let radial = if rho > 1e-15 { Vector3::new(p.x / rho, p.y / rho, 0.0) } else { Vector3::x() };
+    let radial = if rho > 1e-15 {
+        Vector3::new(p.x / rho, p.y / rho, 0.0)
+    } else {
+        Vector3::x()
+    };
     (Vector2::new(rho, p.z), radial)
 }
 
@@ -145,7 +156,10 @@ pub fn hole_sdf(geometry: &Geometry, hole: &Profile, p: &Vector3<f64>) -> (f64, 
     let wall = if q.y >= -c { big_r + c + q.y } else { big_r };
     let in_air = q.y > 0.0 || (q.y > -geometry.hole_depth && q.x < wall);
     let sign = if in_air { 1.0 } else { -1.0 };
-    (sign * n.distance, from_profile_direction(&(n.direction * sign), &radial))
+    (
+        sign * n.distance,
+        from_profile_direction(&(n.direction * sign), &radial),
+    )
 }
 
 /// Signed distance to the peg's solid (negative inside) and the outward unit
@@ -158,5 +172,8 @@ pub fn peg_sdf(geometry: &Geometry, peg: &Profile, p: &Vector3<f64>) -> (f64, Ve
     let radius_here = if q.y < cp { r - cp + q.y } else { r };
     let inside = q.y >= 0.0 && q.y <= geometry.peg_length && q.x <= radius_here;
     let sign = if inside { -1.0 } else { 1.0 };
-    (sign * n.distance, from_profile_direction(&(n.direction * sign), &radial))
+    (
+        sign * n.distance,
+        from_profile_direction(&(n.direction * sign), &radial),
+    )
 }

@@ -21,12 +21,18 @@ use nalgebra::{Isometry3, Matrix3, Point3, Translation3, UnitQuaternion, Vector3
 use super::contact::{Contact, ContactModel, Feature, angle_gap};
 use super::geometry::Geometry;
 
+/// The peg's effective mass at its tip through rotation, `I / l²` with
+/// l = 30 mm: what limits the stable stiffness and damping of a contact there.
+const TIP_EFFECTIVE_MASS: f64 = 0.02;
+
 /// Normal and tangential contact law.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ContactParams {
     /// Normal stiffness k (N/m): Al–Al Hertz estimates give 1e6–1e7.
     pub stiffness: f64,
-    /// Hunt–Crossley damping α (s/m): `F_n = k δ (1 + 1.5 α δ̇)`.
+    /// Hunt–Crossley damping α (s/m): `F_n = k δ (1 + 1.5 α δ̇)`. Metals: 0.1–1.
+    /// Larger values are not only unphysical but also, at a 30 mm lever on a
+    /// 2e-5 kg·m² peg, beyond what an explicit substep of 50 µs can carry.
     pub hunt_crossley: f64,
     /// Coulomb friction coefficient μ (dry Al–Al: 0.2–1.0).
     pub friction: f64,
@@ -38,7 +44,7 @@ impl Default for ContactParams {
     fn default() -> Self {
         Self {
             stiffness: 5e6,
-            hunt_crossley: 5.0,
+            hunt_crossley: 1.0,
             friction: 0.3,
             tangential_stiffness: 5e6,
         }
@@ -270,7 +276,8 @@ impl Cell {
         let m = self.config.peg_mass;
         let rot = self.pose.rotation.to_rotation_matrix();
         let inertia_w = rot.matrix() * self.inertia * rot.matrix().transpose();
-        let kinetic = 0.5 * m * self.linear.norm_squared() + 0.5 * self.angular.dot(&(inertia_w * self.angular));
+        let kinetic = 0.5 * m * self.linear.norm_squared()
+            + 0.5 * self.angular.dot(&(inertia_w * self.angular));
         let gravity = m * self.config.gravity * self.com().z;
         let contact: f64 = self
             .contacts
@@ -327,13 +334,16 @@ impl Cell {
         let inertia_w = r * self.inertia * r.transpose();
         let arm = self.attachment() - com;
         let inertia_at_end = self.inertia[(0, 0)] + m * arm.norm_squared();
-        let c_lin = r * isotropic_xy(2.0 * j.damping_ratio * (j.lateral * m).sqrt(), 2.0 * j.damping_ratio * (j.axial * m).sqrt()) * r.transpose();
-        let c_rot = r
-            * isotropic_xy(
+        let c_lin =
+            r * isotropic_xy(
+                2.0 * j.damping_ratio * (j.lateral * m).sqrt(),
+                2.0 * j.damping_ratio * (j.axial * m).sqrt(),
+            ) * r.transpose();
+        let c_rot =
+            r * isotropic_xy(
                 2.0 * j.damping_ratio * (j.tilt * inertia_at_end).sqrt(),
                 2.0 * j.damping_ratio * (j.twist * self.inertia[(2, 2)]).sqrt(),
-            )
-            * r.transpose();
+            ) * r.transpose();
         let (e_p, e_r) = self.joint_error();
         let v_end = self.linear + self.angular.cross(&arm);
         let f_joint = k_lin * e_p + c_lin * (self.servo.linear - v_end);
@@ -348,19 +358,32 @@ impl Cell {
         self.model.contacts(&self.pose, &mut self.scratch);
         let p = self.config.contact;
         let previous = std::mem::take(&mut self.contacts);
+        let mut claimed = vec![false; previous.len()];
         for c in &self.scratch {
             let lever = c.point - com;
             let v_point = self.linear + self.angular.cross(&lever);
             let v_n = v_point.dot(&c.normal);
             let rate = -v_n; // penetration rate
-            let normal_force = (p.stiffness * c.depth * (1.0 + 1.5 * p.hunt_crossley * rate)).max(0.0);
+            let normal_force =
+                (p.stiffness * c.depth * (1.0 + 1.5 * p.hunt_crossley * rate)).max(0.0);
             let v_t = v_point - c.normal * v_n;
+            // The nearest unclaimed contact of the same edge carries its anchor over.
             let carried = previous
                 .iter()
-                .find(|o| o.contact.feature == c.feature && angle_gap(o.contact.angle, c.angle) < 0.3)
-                .map_or(Vector3::zeros(), |o| o.anchor);
+                .enumerate()
+                .filter(|(i, o)| !claimed[*i] && o.contact.feature == c.feature)
+                .map(|(i, o)| (i, angle_gap(o.contact.angle, c.angle), o.anchor))
+                .filter(|(_, gap, _)| *gap < 0.3)
+                .min_by(|a, b| a.1.total_cmp(&b.1))
+                .map_or(Vector3::zeros(), |(i, _, anchor)| {
+                    claimed[i] = true;
+                    anchor
+                });
             let mut anchor = carried - c.normal * carried.dot(&c.normal) + v_t * dt;
-            let damping = 2.0 * (p.tangential_stiffness * m).sqrt() * 0.5;
+            // Light tangential damping (ratio 0.1 on the tip's effective mass, about
+            // 20 g through the peg's rotation): enough to kill stick chatter, small
+            // enough for the explicit substep.
+            let damping = 2.0 * 0.1 * (p.tangential_stiffness * TIP_EFFECTIVE_MASS).sqrt();
             let mut friction = -anchor * p.tangential_stiffness - v_t * damping;
             let limit = p.friction * normal_force;
             let sticking = friction.norm() <= limit;

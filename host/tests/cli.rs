@@ -1,17 +1,7 @@
 //! `pegctl` as a user runs it: exit codes and messages.
-use std::process::Command;
 
-fn pegctl(args: &[&str]) -> (i32, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_pegctl"))
-        .args(args)
-        .output()
-        .expect("pegctl runs");
-    (
-        out.status.code().unwrap_or(-1),
-        String::from_utf8_lossy(&out.stdout).into(),
-        String::from_utf8_lossy(&out.stderr).into(),
-    )
-}
+mod common;
+use common::pegctl;
 
 #[test]
 fn demo_writes_a_model_and_reports_it_stable() {

@@ -1,7 +1,6 @@
 //! `pegctl learn …` as a user runs it: fit → model file → predict / score, DTW, and
 //! bad CSV input (an error naming the line, exit status 2, no panic).
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
 use host::learn::gmm::{self, Regression64};
 use host::learn::{JOINT_CHANNELS, csv, dtw};
@@ -10,17 +9,8 @@ use rand::SeedableRng;
 use rand::rngs::StdRng;
 use shared::gmr::JointGaussian;
 
-fn pegctl(args: &[&str]) -> (i32, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_pegctl"))
-        .args(args)
-        .output()
-        .expect("pegctl runs");
-    (
-        out.status.code().unwrap_or(-1),
-        String::from_utf8_lossy(&out.stdout).into(),
-        String::from_utf8_lossy(&out.stderr).into(),
-    )
-}
+mod common;
+use common::pegctl;
 
 fn dir(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("pegctl-learn-{name}-{}", std::process::id()));

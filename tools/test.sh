@@ -29,7 +29,7 @@ missing() {
 
 step "format" cargo fmt --all -- --check
 step "clippy" cargo clippy --workspace --all-targets -- -D warnings
-step "tests" cargo test --workspace
+step "tests" cargo test --workspace --no-fail-fast
 
 if rustup target list --installed 2>/dev/null | grep -qx thumbv7em-none-eabihf; then
     step "shared for thumbv7em-none-eabihf (no_std)" cargo build -p shared --release --target thumbv7em-none-eabihf

@@ -115,3 +115,75 @@ fn a_peg_dropped_on_a_flat_gains_no_energy() {
         .fold(0.0, f64::max);
     assert!(tip_low < 1e-6, "resting penetration {tip_low:e} m");
 }
+
+/// Lowers the mount at 2 mm/s (quasi-static) from 0.5 mm above the face to 5 mm into the
+/// bore, the peg aligned but `offset` to the side, on a soft lateral mount (2 kN/m, as
+/// an RCC gives) so the chamfer alone must steer it; returns the tip's final depth.
+fn lower_with_offset(offset: f64, friction: f64) -> f64 {
+    let mut config = CellConfig {
+        joint: JointParams {
+            lateral: 2_000.0,
+            axial: 20_000.0,
+            ..JointParams::default()
+        },
+        ..CellConfig::default()
+    };
+    config.contact.friction = friction;
+    let length = config.geometry.peg_length;
+    let mount = |z_tip: f64| Isometry3::translation(offset, 0.0, z_tip + length);
+    let mut cell = Cell::new(config, mount(0.5e-3));
+    let (cycle, speed) = (0.008, 2e-3);
+    let steps = (5.5e-3 / speed / cycle) as usize;
+    for k in 0..=steps + 40 {
+        cell.command_mount(mount(0.5e-3 - speed * cycle * k.min(steps) as f64));
+        cell.advance(cycle);
+    }
+    cell.insertion_depth()
+}
+
+#[test]
+fn the_chamfer_captures_lateral_errors_inside_its_range_only() {
+    // Capture range: chamfer width + radial clearance = 1.015 mm. Inside it the peg
+    // slides down the 45° chamfer into the bore (the mount ends 5 mm in; the peg
+    // follows to within the axial spring's friction-loaded compression, > 4 mm);
+    // outside it the tip face lands on the top face and stays (its centre within
+    // 0.1 mm of the face: contact penetration is sub-µm, the rest is the mount's
+    // tilt compliance letting the face rock on the hole's corner).
+    let g = Geometry::default();
+    let range = g.hole_chamfer + g.clearance() / 2.0;
+    for (offset, captured) in [
+        (0.3e-3, true),
+        (0.8e-3, true),
+        (0.95e-3, true),
+        (1.1e-3, false),
+        (1.5e-3, false),
+    ] {
+        let depth = lower_with_offset(offset, 0.3);
+        eprintln!(
+            "offset {:.2} mm (range {:.3} mm): depth {:.3} mm",
+            offset * 1e3,
+            range * 1e3,
+            depth * 1e3
+        );
+        if captured {
+            assert!(depth > 4e-3, "offset {offset}: captured, depth {depth}");
+        } else {
+            assert!(
+                depth.abs() < 0.1e-3,
+                "offset {offset}: lands on the top face, depth {depth}"
+            );
+        }
+    }
+}
+
+#[test]
+fn a_45_degree_chamfer_cannot_steer_a_peg_when_friction_exceeds_one() {
+    // The same capture with μ = 1.2 > tan 45°: the push lies inside the friction cone
+    // and the peg stays on the chamfer (depth under its 1 mm height) instead of
+    // entering the bore (it slides some 0.6 mm while the first impacts settle, then
+    // holds). With μ = 0.3 the same start is captured (test above). This is
+    // the test a friction law that cannot stick fails.
+    let depth = lower_with_offset(0.8e-3, 1.2);
+    eprintln!("μ = 1.2, offset 0.8 mm: depth {:.3} mm", depth * 1e3);
+    assert!(depth < 1e-3, "held on the chamfer, depth {depth}");
+}

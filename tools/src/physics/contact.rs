@@ -50,7 +50,11 @@ struct EdgeCircle {
     radius: f64,
     z: f64,
     on_peg: bool,
+    /// Outward normals, in the owning body's (ρ, z), of the two faces meeting here.
+    faces: [(f64, f64); 2],
 }
+
+const DIAGONAL: f64 = std::f64::consts::FRAC_1_SQRT_2;
 
 /// The contact query for one peg/hole pair.
 #[derive(Clone, Debug)]
@@ -67,26 +71,33 @@ impl ContactModel {
         let (hole, peg) = geometry.profiles();
         let r = geometry.peg_diameter / 2.0;
         let big_r = geometry.hole_diameter / 2.0;
+        let (bottom, side, peg_chamfer) = ((0.0, -1.0), (1.0, 0.0), (DIAGONAL, -DIAGONAL));
+        let (top, hole_chamfer, wall) = ((0.0, 1.0), (-DIAGONAL, DIAGONAL), (-1.0, 0.0));
+        let chamfered_peg = geometry.peg_chamfer > 0.0;
+        let chamfered_hole = geometry.hole_chamfer > 0.0;
         let mut edges = vec![EdgeCircle {
             feature: Feature::PegTipRim,
             radius: r - geometry.peg_chamfer,
             z: 0.0,
             on_peg: true,
+            faces: [bottom, if chamfered_peg { peg_chamfer } else { side }],
         }];
-        if geometry.peg_chamfer > 0.0 {
+        if chamfered_peg {
             edges.push(EdgeCircle {
                 feature: Feature::PegChamferRim,
                 radius: r,
                 z: geometry.peg_chamfer,
                 on_peg: true,
+                faces: [peg_chamfer, side],
             });
         }
-        if geometry.hole_chamfer > 0.0 {
+        if chamfered_hole {
             edges.push(EdgeCircle {
                 feature: Feature::HoleTopCorner,
                 radius: big_r + geometry.hole_chamfer,
                 z: 0.0,
                 on_peg: false,
+                faces: [top, hole_chamfer],
             });
         }
         edges.push(EdgeCircle {
@@ -94,6 +105,7 @@ impl ContactModel {
             radius: big_r,
             z: -geometry.hole_chamfer,
             on_peg: false,
+            faces: [if chamfered_hole { hole_chamfer } else { top }, wall],
         });
         Self {
             geometry,
@@ -110,16 +122,19 @@ impl ContactModel {
 
     /// Signed distance of a world point to the hole's material (negative inside).
     pub fn hole_distance(&self, p: &Vector3<f64>) -> f64 {
-        hole_sdf(&self.geometry, &self.hole, p).0
+        hole_sdf(&self.geometry, &self.hole, p, &[]).0
     }
 
     /// Depth, point and normal of `edge` at `angle` for the peg at `pose`.
     fn probe(&self, edge: &EdgeCircle, angle: f64, pose: &Isometry3<f64>) -> Contact {
         let (s, c) = angle.sin_cos();
         let local = Point3::new(edge.radius * c, edge.radius * s, edge.z);
+        let radial = Vector3::new(c, s, 0.0);
+        let faces = edge.faces.map(|(rho, z)| radial * rho + Vector3::z() * z);
         if edge.on_peg {
             let p = pose * local;
-            let (d, n) = hole_sdf(&self.geometry, &self.hole, &p.coords);
+            let hint = faces.map(|f| pose.rotation * f);
+            let (d, n) = hole_sdf(&self.geometry, &self.hole, &p.coords, &hint);
             Contact {
                 feature: edge.feature,
                 angle,
@@ -129,7 +144,8 @@ impl ContactModel {
             }
         } else {
             let in_peg = pose.inverse_transform_point(&local);
-            let (d, n) = peg_sdf(&self.geometry, &self.peg, &in_peg.coords);
+            let hint = faces.map(|f| pose.rotation.inverse() * f);
+            let (d, n) = peg_sdf(&self.geometry, &self.peg, &in_peg.coords, &hint);
             Contact {
                 feature: edge.feature,
                 angle,

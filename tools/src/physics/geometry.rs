@@ -102,30 +102,77 @@ impl Profile {
 
     /// Distance from `q` to the polyline and the direction away from it.
     pub fn nearest(&self, q: Vector2<f64>) -> Nearest {
-        let mut best = Nearest {
-            distance: f64::INFINITY,
-            direction: Vector2::new(0.0, 1.0),
-        };
-        for w in self.points.windows(2) {
+        self.nearest_faces(q).0
+    }
+
+    /// The nearest boundary segment, and a second one when `q` sits in a convex
+    /// corner of the solid within [`CORNER_ZONE`] of both of its faces, where which
+    /// face is "nearest" says nothing about which one a contact came through.
+    pub fn nearest_faces(&self, q: Vector2<f64>) -> (Nearest, Option<Nearest>) {
+        let mut best = (
+            usize::MAX,
+            Nearest {
+                distance: f64::INFINITY,
+                direction: Vector2::new(0.0, 1.0),
+            },
+        );
+        let mut second = best;
+        for (i, w) in self.points.windows(2).enumerate() {
             let (a, b) = (w[0], w[1]);
             let ab = b - a;
             let t = ((q - a).dot(&ab) / ab.norm_squared()).clamp(0.0, 1.0);
             let p = a + ab * t;
             let d = (q - p).norm();
-            if d < best.distance {
-                // On the boundary itself, take the segment's normal (right-hand side).
-                let direction = if d > 1e-15 {
-                    (q - p) / d
-                } else {
-                    Vector2::new(ab.y, -ab.x).normalize()
-                };
-                best = Nearest {
+            // On the boundary itself, take the segment's normal (right-hand side).
+            let direction = if d > 1e-15 {
+                (q - p) / d
+            } else {
+                Vector2::new(ab.y, -ab.x).normalize()
+            };
+            let n = (
+                i,
+                Nearest {
                     distance: d,
                     direction,
-                };
+                },
+            );
+            if d < best.1.distance {
+                second = best;
+                best = n;
+            } else if d < second.1.distance {
+                second = n;
             }
         }
-        best
+        let adjacent = best.0.abs_diff(second.0) == 1;
+        let both_close = second.1.distance <= CORNER_ZONE;
+        (best.1, (adjacent && both_close).then_some(second.1))
+    }
+}
+
+/// Depth of the zone inside a convex corner where a point is near both faces: far
+/// deeper than contact penetrations (about 1 µm), far shallower than the features
+/// (chamfers of 1 mm).
+pub const CORNER_ZONE: f64 = 20e-6;
+
+/// Picks the outward normal of a point inside a solid: the nearest face's, except in
+/// a corner zone, where it is the face most nearly opposite one of `hint`'s faces
+/// (the faces of the other body next to the touching edge): a face lying on a face
+/// touches through that face, whichever is a micrometre nearer.
+fn inside_normal(
+    nearest: Nearest,
+    other: Option<Nearest>,
+    radial: &Vector3<f64>,
+    hint: &[Vector3<f64>],
+) -> (f64, Vector3<f64>) {
+    let outward = |n: &Nearest| from_profile_direction(&-n.direction, radial);
+    let first = (nearest.distance, outward(&nearest));
+    let Some(other) = other else { return first };
+    let second = (other.distance, outward(&other));
+    let opposition = |n: &Vector3<f64>| hint.iter().map(|f| n.dot(f)).fold(f64::INFINITY, f64::min);
+    if opposition(&second.1) < opposition(&first.1) {
+        second
+    } else {
+        first
     }
 }
 
@@ -146,34 +193,47 @@ pub fn from_profile_direction(d: &Vector2<f64>, radial: &Vector3<f64>) -> Vector
 }
 
 /// Signed distance to the hole's solid (negative inside the material) and the unit
-/// normal pointing out of the material, for a world point.
-pub fn hole_sdf(geometry: &Geometry, hole: &Profile, p: &Vector3<f64>) -> (f64, Vector3<f64>) {
+/// normal pointing out of the material, for a world point. `hint`: the outward
+/// normals (world) of the peg's faces next to the probing edge (see `inside_normal`).
+pub fn hole_sdf(
+    geometry: &Geometry,
+    hole: &Profile,
+    p: &Vector3<f64>,
+    hint: &[Vector3<f64>],
+) -> (f64, Vector3<f64>) {
     let (q, radial) = to_profile_coords(p);
-    let n = hole.nearest(q);
+    let (n, other) = hole.nearest_faces(q);
     let big_r = geometry.hole_diameter / 2.0;
     let c = geometry.hole_chamfer;
     // Air: above the top face, or inside the cavity (under the chamfer or bore wall).
     let wall = if q.y >= -c { big_r + c + q.y } else { big_r };
     let in_air = q.y > 0.0 || (q.y > -geometry.hole_depth && q.x < wall);
-    let sign = if in_air { 1.0 } else { -1.0 };
-    (
-        sign * n.distance,
-        from_profile_direction(&(n.direction * sign), &radial),
-    )
+    if in_air {
+        (n.distance, from_profile_direction(&n.direction, &radial))
+    } else {
+        let (d, normal) = inside_normal(n, other, &radial, hint);
+        (-d, normal)
+    }
 }
 
 /// Signed distance to the peg's solid (negative inside) and the outward unit
-/// normal, for a point in the peg frame.
-pub fn peg_sdf(geometry: &Geometry, peg: &Profile, p: &Vector3<f64>) -> (f64, Vector3<f64>) {
+/// normal, for a point in the peg frame; `hint` as for [`hole_sdf`], in the peg frame.
+pub fn peg_sdf(
+    geometry: &Geometry,
+    peg: &Profile,
+    p: &Vector3<f64>,
+    hint: &[Vector3<f64>],
+) -> (f64, Vector3<f64>) {
     let (q, radial) = to_profile_coords(p);
-    let n = peg.nearest(q);
+    let (n, other) = peg.nearest_faces(q);
     let r = geometry.peg_diameter / 2.0;
     let cp = geometry.peg_chamfer;
     let radius_here = if q.y < cp { r - cp + q.y } else { r };
     let inside = q.y >= 0.0 && q.y <= geometry.peg_length && q.x <= radius_here;
-    let sign = if inside { -1.0 } else { 1.0 };
-    (
-        sign * n.distance,
-        from_profile_direction(&(n.direction * sign), &radial),
-    )
+    if inside {
+        let (d, normal) = inside_normal(n, other, &radial, hint);
+        (-d, normal)
+    } else {
+        (n.distance, from_profile_direction(&n.direction, &radial))
+    }
 }

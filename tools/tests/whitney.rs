@@ -187,3 +187,65 @@ fn a_45_degree_chamfer_cannot_steer_a_peg_when_friction_exceeds_one() {
     eprintln!("μ = 1.2, offset 0.8 mm: depth {:.3} mm", depth * 1e3);
     assert!(depth < 1e-3, "held on the chamfer, depth {depth}");
 }
+
+/// Pushes a peg tilted by `theta` (its trailing corner on the bore wall) 12 mm down
+/// from just inside the entrance, on a mount stiff in tilt (300 N·m/rad) and soft
+/// laterally and axially; returns (final depth, largest axial force on the sensor).
+fn push_tilted(theta_deg: f64, friction: f64) -> (f64, f64) {
+    let mut config = CellConfig {
+        joint: JointParams {
+            lateral: 2_000.0,
+            axial: 20_000.0,
+            ..JointParams::default()
+        },
+        ..CellConfig::default()
+    };
+    config.contact.friction = friction;
+    let g = config.geometry;
+    let theta = theta_deg.to_radians();
+    let x_tip = -g.hole_diameter / 2.0 + g.peg_diameter / 2.0 * theta.cos() - 0.02e-3;
+    let mount =
+        |z_tip: f64| tilted(theta, x_tip, z_tip) * Translation3::new(0.0, 0.0, g.peg_length);
+    let start = -1.2e-3;
+    let mut cell = Cell::new(config, mount(start));
+    let (cycle, speed, travel) = (0.008, 2e-3, 12e-3);
+    let steps = (travel / speed / cycle) as usize;
+    let mut max_force = 0.0f64;
+    for k in 0..=steps + 40 {
+        cell.command_mount(mount(start - speed * cycle * k.min(steps) as f64));
+        cell.advance(cycle);
+        max_force = max_force.max(cell.sensor_wrench()[2]);
+    }
+    (cell.insertion_depth(), max_force)
+}
+
+#[test]
+fn a_tilted_peg_wedges_above_c_over_mu_and_slides_in_below() {
+    // Whitney: wedging is possible when the tilt at two-point contact exceeds c/μ
+    // (c = (D − d)/D). Same 0.3° start, two frictions: μ = 0.1 puts c/μ at 0.68°, above
+    // the tilt: the peg slides to the mount's 13.2 mm with a few newtons; μ = 0.8 puts
+    // it at 0.085°, below the tilt: the peg sticks short of the target while the axial
+    // spring's force climbs past 30 N. The bounds are the outcome classes (in by more
+    // than 12.5 mm under 10 N; stuck under 11.5 mm over 30 N), not fitted numbers.
+    let c = Geometry::default().clearance() / Geometry::default().hole_diameter;
+    let (depth, force) = push_tilted(0.3, 0.1);
+    eprintln!(
+        "0.3°, μ 0.1 (c/μ {:.3}°): depth {:.2} mm, max F_z {force:.1} N",
+        (c / 0.1f64).to_degrees(),
+        depth * 1e3
+    );
+    assert!(
+        depth > 12.5e-3 && force < 10.0,
+        "slides in: {depth} m, {force} N"
+    );
+    let (depth, force) = push_tilted(0.3, 0.8);
+    eprintln!(
+        "0.3°, μ 0.8 (c/μ {:.3}°): depth {:.2} mm, max F_z {force:.1} N",
+        (c / 0.8f64).to_degrees(),
+        depth * 1e3
+    );
+    assert!(
+        depth < 11.5e-3 && force > 30.0,
+        "wedges: {depth} m, {force} N"
+    );
+}

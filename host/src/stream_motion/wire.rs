@@ -40,8 +40,8 @@ pub enum WireError {
     TooShort { len: usize },
     /// A packet type this direction does not carry.
     UnknownType { kind: u32 },
-    /// A header version other than 1 (0 is accepted too: `fanuc_ucl` sends it before it has
-    /// learnt the controller's version).
+    /// A data packet of a version above 1. (Start, stop and the version query and reply
+    /// carry any version: `fanuc_ucl` asks with 3 and then speaks what the controller says.)
     UnsupportedVersion { version: u32 },
     /// The length does not match the packet type's fixed layout.
     WrongLength {
@@ -344,11 +344,13 @@ impl<'a> Reader<'a> {
     }
 }
 
-/// Splits off and checks the header; `len_of` gives each type's fixed length.
-fn open(
-    bytes: &[u8],
+/// Splits off and checks the header; `len_of` gives each type's fixed length, `any_version`
+/// the types whose version field is a negotiation rather than their layout's.
+fn open<'a>(
+    bytes: &'a [u8],
     len_of: impl Fn(u32) -> Option<usize>,
-) -> Result<(Reader<'_>, u32), WireError> {
+    any_version: &[u32],
+) -> Result<(Reader<'a>, u32), WireError> {
     if bytes.len() < 8 {
         return Err(WireError::TooShort { len: bytes.len() });
     }
@@ -361,7 +363,7 @@ fn open(
     let version = r.u32()?;
     r.kind = kind;
     let expected = len_of(kind).ok_or(WireError::UnknownType { kind })?;
-    if version > VERSION {
+    if version > VERSION && !any_version.contains(&kind) {
         return Err(WireError::UnsupportedVersion { version });
     }
     if bytes.len() != expected {
@@ -403,15 +405,19 @@ impl ToRobot {
     }
 
     pub fn decode(bytes: &[u8]) -> Result<Self, WireError> {
-        let (mut r, _version) = open(bytes, |kind| match kind {
-            0 => Some(START_LEN),
-            1 => Some(COMMAND_LEN),
-            2 => Some(STOP_LEN),
-            3 => Some(LIMIT_REQUEST_LEN),
-            4 => Some(POSITION_REQUEST_LEN),
-            6 => Some(VERSION_LEN),
-            _ => None,
-        })?;
+        let (mut r, _version) = open(
+            bytes,
+            |kind| match kind {
+                0 => Some(START_LEN),
+                1 => Some(COMMAND_LEN),
+                2 => Some(STOP_LEN),
+                3 => Some(LIMIT_REQUEST_LEN),
+                4 => Some(POSITION_REQUEST_LEN),
+                6 => Some(VERSION_LEN),
+                _ => None,
+            },
+            &[0, 2, 6],
+        )?;
         Ok(match r.kind {
             0 => Self::Start,
             2 => Self::Stop,
@@ -506,13 +512,17 @@ impl FromRobot {
     }
 
     pub fn decode(bytes: &[u8]) -> Result<Self, WireError> {
-        let (mut r, version) = open(bytes, |kind| match kind {
-            0 => Some(STATUS_LEN),
-            3 => Some(LIMIT_TABLE_LEN),
-            4 => Some(POSITION_REPLY_LEN),
-            6 => Some(VERSION_LEN),
-            _ => None,
-        })?;
+        let (mut r, version) = open(
+            bytes,
+            |kind| match kind {
+                0 => Some(STATUS_LEN),
+                3 => Some(LIMIT_TABLE_LEN),
+                4 => Some(POSITION_REPLY_LEN),
+                6 => Some(VERSION_LEN),
+                _ => None,
+            },
+            &[6],
+        )?;
         Ok(match r.kind {
             6 => Self::Version(version),
             0 => Self::Status(Status {

@@ -151,10 +151,24 @@ fn start_stop_and_queries_match_the_reference_layout() {
         assert_eq!(ToRobot::decode(bytes), Ok(packet));
         assert_eq!(packet.encode().as_bytes(), bytes);
     }
-    // fanuc_ucl sends start with version 0 before it knows the controller's.
+    // fanuc_ucl asks for version 3 in its start and version query; the controller answers
+    // with the version it speaks.
     assert_eq!(
-        ToRobot::decode(&[0, 0, 0, 0, 0, 0, 0, 0]),
+        ToRobot::decode(&[0, 0, 0, 0, 0, 0, 0, 3]),
         Ok(ToRobot::Start)
+    );
+    assert_eq!(
+        ToRobot::decode(&[0, 0, 0, 6, 0, 0, 0, 3]),
+        Ok(ToRobot::VersionRequest)
+    );
+    assert_eq!(
+        FromRobot::decode(&[0, 0, 0, 6, 0, 0, 0, 3]),
+        Ok(FromRobot::Version(3))
+    );
+    // A command of version 2 is another layout.
+    assert_eq!(
+        ToRobot::decode(&[0, 0, 0, 4, 0, 0, 0, 2]),
+        Err(WireError::UnsupportedVersion { version: 2 })
     );
 }
 

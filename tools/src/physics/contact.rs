@@ -5,7 +5,8 @@
 //! angle; it is sampled at `SAMPLES` angles, and every sampled local maximum that
 //! could reach positive depth (the depth is Lipschitz with the circle's radius, so
 //! between samples it can exceed them by at most `radius · Δφ / 2`) is refined by a
-//! golden-section search to well under a nanometre. No facets: a 12.7 mm circle
+//! golden-section search to well under a nanometre, unless the parabola through its
+//! three samples puts it more than `MARGIN` away from contact. No facets: a 12.7 mm circle
 //! sampled at 24 points would be 8 µm off a true circle between samples; the
 //! refinement removes that.
 
@@ -14,7 +15,26 @@ use nalgebra::{Isometry3, Point3, Vector3};
 use super::geometry::{Geometry, Profile, hole_sdf, peg_sdf};
 
 const SAMPLES: usize = 24;
-const REFINE_ITERATIONS: usize = 40;
+const REFINE_ITERATIONS: usize = 30;
+/// Bumps estimated to stay this far from contact are not refined. The depth along an
+/// edge circle is smooth away from the other body's corners, where the parabola's
+/// error is far below this; at a corner the samples themselves are this close.
+const MARGIN: f64 = 5e-6;
+/// Longest time an edge goes without a full search.
+const MAX_SCAN_INTERVAL: f64 = 1e-3;
+/// Half-width (rad) of the local search around a tracked contact: its angle moves
+/// far less than this in one substep.
+const TRACK_WINDOW: f64 = 0.03;
+const TRACK_ITERATIONS: usize = 16;
+/// Probe spacing (rad) of the parabolic step: 63 µm of arc on the peg's rim.
+const TRACK_STEP: f64 = 0.005;
+
+/// What [`ContactModel::track`] remembers between substeps.
+#[derive(Clone, Debug, Default)]
+pub struct Tracker {
+    next_scan: Vec<f64>,
+    tracked: Vec<Vec<f64>>,
+}
 
 /// Which edge is in contact.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
@@ -156,43 +176,166 @@ impl ContactModel {
         }
     }
 
-    /// All contacts of the peg at `pose` (tip frame in the world), appended to `out`.
+    /// All contacts of the peg at `pose` (tip frame in the world), appended to `out`:
+    /// the full search on every edge.
     pub fn contacts(&self, pose: &Isometry3<f64>, out: &mut Vec<Contact>) {
-        let step = std::f64::consts::TAU / SAMPLES as f64;
         for edge in &self.edges {
-            let reach = edge.radius * step / 2.0;
-            let depths: [f64; SAMPLES] =
-                std::array::from_fn(|i| self.probe(edge, i as f64 * step, pose).depth);
-            if depths.iter().all(|d| *d < -reach) {
-                continue; // nowhere on this edge can reach the other body
-            }
-            let mut found: Vec<Contact> = Vec::new();
-            for i in 0..SAMPLES {
-                let (prev, next) = (
-                    depths[(i + SAMPLES - 1) % SAMPLES],
-                    depths[(i + 1) % SAMPLES],
-                );
-                let d = depths[i];
-                if d < -reach || d < prev || d < next {
-                    continue;
-                }
-                let c = self.refine(edge, i as f64 * step - step, i as f64 * step + step, pose);
-                if c.depth > 0.0 {
-                    found.push(c);
-                }
-            }
-            merge_runs(&mut found, step, out);
+            self.scan_edge(edge, pose, out);
         }
     }
 
+    /// A tracker for [`ContactModel::track`], which will scan every edge first.
+    pub fn tracker(&self) -> Tracker {
+        Tracker {
+            next_scan: vec![f64::NEG_INFINITY; self.edges.len()],
+            tracked: vec![Vec::new(); self.edges.len()],
+        }
+    }
+
+    /// The contacts at `pose` and simulated `time`, reusing the last substep's: each
+    /// edge's known contacts are re-found by a local search around their last angle,
+    /// and the edge is searched in full only when, given `speed_bound` (an upper bound
+    /// on how fast any point of the peg moves, m/s), its smallest gap elsewhere may
+    /// have closed. The result is what [`ContactModel::contacts`] would find.
+    pub fn track(
+        &self,
+        pose: &Isometry3<f64>,
+        time: f64,
+        speed_bound: f64,
+        tracker: &mut Tracker,
+        out: &mut Vec<Contact>,
+    ) {
+        for (k, edge) in self.edges.iter().enumerate() {
+            let first = out.len();
+            if time >= tracker.next_scan[k] {
+                let gap = self.scan_edge(edge, pose, out);
+                let interval =
+                    ((gap - MARGIN) / speed_bound.max(1e-6)).clamp(0.0, MAX_SCAN_INTERVAL);
+                tracker.next_scan[k] = time + interval;
+            } else {
+                let mut found = Vec::new();
+                let mut lost = false;
+                for &angle in &tracker.tracked[k] {
+                    let c = self.follow(edge, angle, pose);
+                    if c.depth > 0.0 {
+                        found.push(c)
+                    } else {
+                        lost = true
+                    }
+                }
+                merge_runs(&mut found, std::f64::consts::TAU / SAMPLES as f64, out);
+                if lost {
+                    tracker.next_scan[k] = time; // the contact set changed: look again
+                }
+            }
+            tracker.tracked[k].clear();
+            tracker.tracked[k].extend(out[first..].iter().map(|c| c.angle));
+        }
+    }
+
+    /// The full search of one edge, appending its contacts; returns the smallest gap
+    /// between the edge and the other body away from those contacts (m).
+    fn scan_edge(&self, edge: &EdgeCircle, pose: &Isometry3<f64>, out: &mut Vec<Contact>) -> f64 {
+        let step = std::f64::consts::TAU / SAMPLES as f64;
+        let reach = edge.radius * step / 2.0;
+        let depths: [f64; SAMPLES] =
+            std::array::from_fn(|i| self.probe(edge, i as f64 * step, pose).depth);
+        let mut gap = f64::INFINITY;
+        if depths.iter().all(|d| *d < -reach) {
+            // Nowhere on this edge can reach the other body; between samples the
+            // depth exceeds them by at most `reach`.
+            return depths.iter().map(|d| -d - reach).fold(gap, f64::min);
+        }
+        let mut found: Vec<Contact> = Vec::new();
+        for i in 0..SAMPLES {
+            let (prev, next) = (
+                depths[(i + SAMPLES - 1) % SAMPLES],
+                depths[(i + 1) % SAMPLES],
+            );
+            let d = depths[i];
+            if d < -reach || d < prev || d < next {
+                continue;
+            }
+            // The parabola through the three samples estimates the bump's peak;
+            // a bump whose estimate and sample both stay `MARGIN` clear of contact
+            // is not refined (a peg coasting 15 µm from the bore wall has a bump
+            // at every sample, none of them a contact).
+            let curvature = prev - 2.0 * d + next;
+            let peak = if curvature < 0.0 {
+                d - (next - prev).powi(2) / (8.0 * curvature)
+            } else {
+                d
+            };
+            if peak.max(d) < -MARGIN {
+                gap = gap.min(-peak.max(d));
+                continue;
+            }
+            let c = self.refine(
+                edge,
+                i as f64 * step - step,
+                i as f64 * step + step,
+                pose,
+                REFINE_ITERATIONS,
+            );
+            if c.depth > 0.0 {
+                found.push(c);
+            } else {
+                gap = gap.min(-c.depth);
+            }
+        }
+        merge_runs(&mut found, step, out);
+        gap
+    }
+
+    /// Re-finds a contact near its last angle: one parabolic step through three
+    /// probes `TRACK_STEP` apart (exact for the locally quadratic depth of a smooth
+    /// bump), falling back to a golden-section search of the window when the bump is
+    /// not convex there or its peak has moved out of reach.
+    fn follow(&self, edge: &EdgeCircle, angle: f64, pose: &Isometry3<f64>) -> Contact {
+        let h = TRACK_STEP;
+        let (l, c, r) = (
+            self.probe(edge, angle - h, pose),
+            self.probe(edge, angle, pose),
+            self.probe(edge, angle + h, pose),
+        );
+        let curvature = l.depth - 2.0 * c.depth + r.depth;
+        if curvature < 0.0 {
+            let shift = 0.5 * h * (l.depth - r.depth) / curvature;
+            if shift.abs() <= 2.0 * h {
+                let v = self.probe(
+                    edge,
+                    (angle + shift).rem_euclid(std::f64::consts::TAU),
+                    pose,
+                );
+                return if v.depth >= c.depth { v } else { c };
+            }
+        } else if curvature.abs() < 1e-15 {
+            return c; // flat: a face on a face, the point stays put
+        }
+        self.refine(
+            edge,
+            angle - TRACK_WINDOW,
+            angle + TRACK_WINDOW,
+            pose,
+            TRACK_ITERATIONS,
+        )
+    }
+
     /// Golden-section search for the deepest point of `edge` in `[a, b]`.
-    fn refine(&self, edge: &EdgeCircle, mut a: f64, mut b: f64, pose: &Isometry3<f64>) -> Contact {
+    fn refine(
+        &self,
+        edge: &EdgeCircle,
+        mut a: f64,
+        mut b: f64,
+        pose: &Isometry3<f64>,
+        iterations: usize,
+    ) -> Contact {
         const INV_PHI: f64 = 0.618_033_988_749_894_8;
         let mut x1 = b - INV_PHI * (b - a);
         let mut x2 = a + INV_PHI * (b - a);
         let mut f1 = self.probe(edge, x1, pose).depth;
         let mut f2 = self.probe(edge, x2, pose).depth;
-        for _ in 0..REFINE_ITERATIONS {
+        for _ in 0..iterations {
             if f1 > f2 {
                 b = x2;
                 x2 = x1;

@@ -76,6 +76,17 @@ impl Geometry {
 #[derive(Clone, Debug, PartialEq)]
 pub struct Profile {
     points: Vec<Vector2<f64>>,
+    /// Per segment: start, direction `b − a`, `1/|b − a|²`, and the unit right-hand
+    /// normal, precomputed for the hot loop of `nearest_faces`.
+    segments: Vec<Segment>,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Segment {
+    start: Vector2<f64>,
+    along: Vector2<f64>,
+    inv_len2: f64,
+    normal: Vector2<f64>,
 }
 
 /// The nearest boundary point of a profile to a query, in 2-D.
@@ -90,9 +101,20 @@ pub struct Nearest {
 
 impl Profile {
     fn new(points: &[[f64; 2]]) -> Self {
-        Self {
-            points: points.iter().map(|p| Vector2::new(p[0], p[1])).collect(),
-        }
+        let points: Vec<Vector2<f64>> = points.iter().map(|p| Vector2::new(p[0], p[1])).collect();
+        let segments = points
+            .windows(2)
+            .map(|w| {
+                let along = w[1] - w[0];
+                Segment {
+                    start: w[0],
+                    along,
+                    inv_len2: 1.0 / along.norm_squared(),
+                    normal: Vector2::new(along.y, -along.x).normalize(),
+                }
+            })
+            .collect();
+        Self { points, segments }
     }
 
     /// The profile's vertices.
@@ -109,43 +131,41 @@ impl Profile {
     /// corner of the solid within [`CORNER_ZONE`] of both of its faces, where which
     /// face is "nearest" says nothing about which one a contact came through.
     pub fn nearest_faces(&self, q: Vector2<f64>) -> (Nearest, Option<Nearest>) {
-        let mut best = (
-            usize::MAX,
-            Nearest {
-                distance: f64::INFINITY,
-                direction: Vector2::new(0.0, 1.0),
-            },
+        // Squared distances and foot points first; square roots for the two kept.
+        let (mut best, mut second) = (
+            (usize::MAX, f64::INFINITY, q),
+            (usize::MAX, f64::INFINITY, q),
         );
-        let mut second = best;
-        for (i, w) in self.points.windows(2).enumerate() {
-            let (a, b) = (w[0], w[1]);
-            let ab = b - a;
-            let t = ((q - a).dot(&ab) / ab.norm_squared()).clamp(0.0, 1.0);
-            let p = a + ab * t;
-            let d = (q - p).norm();
-            // On the boundary itself, take the segment's normal (right-hand side).
-            let direction = if d > 1e-15 {
-                (q - p) / d
-            } else {
-                Vector2::new(ab.y, -ab.x).normalize()
-            };
-            let n = (
-                i,
-                Nearest {
-                    distance: d,
-                    direction,
-                },
-            );
-            if d < best.1.distance {
+        for (i, seg) in self.segments.iter().enumerate() {
+            let t = ((q - seg.start).dot(&seg.along) * seg.inv_len2).clamp(0.0, 1.0);
+            let foot = seg.start + seg.along * t;
+            let d2 = (q - foot).norm_squared();
+            if d2 < best.1 {
                 second = best;
-                best = n;
-            } else if d < second.1.distance {
-                second = n;
+                best = (i, d2, foot);
+            } else if d2 < second.1 {
+                second = (i, d2, foot);
             }
         }
+        let nearest = |(i, d2, foot): (usize, f64, Vector2<f64>)| {
+            let d = d2.sqrt();
+            // On the boundary itself, take the segment's normal (right-hand side).
+            let direction = if d > 1e-15 {
+                (q - foot) / d
+            } else {
+                self.segments[i].normal
+            };
+            Nearest {
+                distance: d,
+                direction,
+            }
+        };
         let adjacent = best.0.abs_diff(second.0) == 1;
-        let both_close = second.1.distance <= CORNER_ZONE;
-        (best.1, (adjacent && both_close).then_some(second.1))
+        let both_close = second.1 <= CORNER_ZONE * CORNER_ZONE;
+        (
+            nearest(best),
+            (adjacent && both_close).then(|| nearest(second)),
+        )
     }
 }
 

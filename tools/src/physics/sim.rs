@@ -18,7 +18,7 @@ use std::collections::VecDeque;
 
 use nalgebra::{Isometry3, Matrix3, Point3, Translation3, UnitQuaternion, Vector3};
 
-use super::contact::{Contact, ContactModel, Feature, angle_gap};
+use super::contact::{Contact, ContactModel, Feature, Tracker, angle_gap};
 use super::geometry::Geometry;
 
 /// The peg's effective mass at its tip through rotation, `I / l²` with
@@ -171,6 +171,7 @@ pub struct Cell {
     servo: Servo,
     contacts: Vec<ActiveContact>,
     scratch: Vec<Contact>,
+    tracker: Tracker,
     joint_wrench: (Vector3<f64>, Vector3<f64>),
 }
 
@@ -207,6 +208,7 @@ impl Cell {
             },
             contacts: Vec::new(),
             scratch: Vec::new(),
+            tracker: ContactModel::new(config.geometry).tracker(),
             joint_wrench: (Vector3::zeros(), Vector3::zeros()),
         }
     }
@@ -252,6 +254,7 @@ impl Cell {
         self.linear = linear;
         self.angular = angular;
         self.contacts.clear();
+        self.tracker = self.model.tracker();
     }
 
     /// Commands where the sensor origin should go; the servo takes it up after
@@ -355,7 +358,16 @@ impl Cell {
 
         // Contacts, with friction anchors carried over from the last substep.
         self.scratch.clear();
-        self.model.contacts(&self.pose, &mut self.scratch);
+        // Any point of the peg moves at most |v| + |ω|·(its distance from the centre of
+        // mass, under 50 mm); doubled for what it may gain before the next full search.
+        let speed_bound = 2.0 * (self.linear.norm() + self.angular.norm() * 0.05) + 1e-3;
+        self.model.track(
+            &self.pose,
+            self.time,
+            speed_bound,
+            &mut self.tracker,
+            &mut self.scratch,
+        );
         let p = self.config.contact;
         let previous = std::mem::take(&mut self.contacts);
         let mut claimed = vec![false; previous.len()];

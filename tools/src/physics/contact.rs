@@ -21,7 +21,7 @@ const REFINE_ITERATIONS: usize = 30;
 /// error is far below this; at a corner the samples themselves are this close.
 const MARGIN: f64 = 5e-6;
 /// Longest time an edge goes without a full search.
-const MAX_SCAN_INTERVAL: f64 = 1e-3;
+const MAX_SCAN_INTERVAL: f64 = 5e-3;
 /// Half-width (rad) of the local search around a tracked contact: its angle moves
 /// far less than this in one substep.
 const TRACK_WINDOW: f64 = 0.03;
@@ -83,6 +83,8 @@ pub struct ContactModel {
     hole: Profile,
     peg: Profile,
     edges: Vec<EdgeCircle>,
+    /// cos and sin of the scan's sample angles.
+    unit: [(f64, f64); SAMPLES],
 }
 
 impl ContactModel {
@@ -127,11 +129,16 @@ impl ContactModel {
             on_peg: false,
             faces: [if chamfered_hole { hole_chamfer } else { top }, wall],
         });
+        let step = std::f64::consts::TAU / SAMPLES as f64;
         Self {
             geometry,
             hole,
             peg,
             edges,
+            unit: std::array::from_fn(|i| {
+                let (s, c) = (i as f64 * step).sin_cos();
+                (c, s)
+            }),
         }
     }
 
@@ -142,18 +149,31 @@ impl ContactModel {
 
     /// Signed distance of a world point to the hole's material (negative inside).
     pub fn hole_distance(&self, p: &Vector3<f64>) -> f64 {
-        hole_sdf(&self.geometry, &self.hole, p, &[]).0
+        hole_sdf(&self.geometry, &self.hole, p, &|| [Vector3::zeros(); 2]).0
     }
 
     /// Depth, point and normal of `edge` at `angle` for the peg at `pose`.
     fn probe(&self, edge: &EdgeCircle, angle: f64, pose: &Isometry3<f64>) -> Contact {
         let (s, c) = angle.sin_cos();
+        self.probe_at(edge, angle, c, s, pose)
+    }
+
+    /// [`Self::probe`] with the angle's cosine and sine given (the scan's table).
+    fn probe_at(
+        &self,
+        edge: &EdgeCircle,
+        angle: f64,
+        c: f64,
+        s: f64,
+        pose: &Isometry3<f64>,
+    ) -> Contact {
         let local = Point3::new(edge.radius * c, edge.radius * s, edge.z);
         let radial = Vector3::new(c, s, 0.0);
-        let faces = edge.faces.map(|(rho, z)| radial * rho + Vector3::z() * z);
+        // The edge's own faces, wanted only inside the other body's corner zones.
+        let faces = || edge.faces.map(|(rho, z)| radial * rho + Vector3::z() * z);
         if edge.on_peg {
             let p = pose * local;
-            let hint = faces.map(|f| pose.rotation * f);
+            let hint = || faces().map(|f| pose.rotation * f);
             let (d, n) = hole_sdf(&self.geometry, &self.hole, &p.coords, &hint);
             Contact {
                 feature: edge.feature,
@@ -164,7 +184,7 @@ impl ContactModel {
             }
         } else {
             let in_peg = pose.inverse_transform_point(&local);
-            let hint = faces.map(|f| pose.rotation.inverse() * f);
+            let hint = || faces().map(|f| pose.rotation.inverse() * f);
             let (d, n) = peg_sdf(&self.geometry, &self.peg, &in_peg.coords, &hint);
             Contact {
                 feature: edge.feature,
@@ -238,8 +258,10 @@ impl ContactModel {
     fn scan_edge(&self, edge: &EdgeCircle, pose: &Isometry3<f64>, out: &mut Vec<Contact>) -> f64 {
         let step = std::f64::consts::TAU / SAMPLES as f64;
         let reach = edge.radius * step / 2.0;
-        let depths: [f64; SAMPLES] =
-            std::array::from_fn(|i| self.probe(edge, i as f64 * step, pose).depth);
+        let depths: [f64; SAMPLES] = std::array::from_fn(|i| {
+            let (c, s) = self.unit[i];
+            self.probe_at(edge, i as f64 * step, c, s, pose).depth
+        });
         let mut gap = f64::INFINITY;
         if depths.iter().all(|d| *d < -reach) {
             // Nowhere on this edge can reach the other body; between samples the

@@ -182,13 +182,14 @@ fn inside_normal(
     nearest: Nearest,
     other: Option<Nearest>,
     radial: &Vector3<f64>,
-    hint: &[Vector3<f64>],
+    hint: &dyn Fn() -> [Vector3<f64>; 2],
 ) -> (f64, Vector3<f64>) {
     let outward = |n: &Nearest| from_profile_direction(&-n.direction, radial);
     let first = (nearest.distance, outward(&nearest));
     let Some(other) = other else { return first };
     let second = (other.distance, outward(&other));
-    let opposition = |n: &Vector3<f64>| hint.iter().map(|f| n.dot(f)).fold(f64::INFINITY, f64::min);
+    let faces = hint();
+    let opposition = |n: &Vector3<f64>| n.dot(&faces[0]).min(n.dot(&faces[1]));
     if opposition(&second.1) < opposition(&first.1) {
         second
     } else {
@@ -219,7 +220,7 @@ pub fn hole_sdf(
     geometry: &Geometry,
     hole: &Profile,
     p: &Vector3<f64>,
-    hint: &[Vector3<f64>],
+    hint: &dyn Fn() -> [Vector3<f64>; 2],
 ) -> (f64, Vector3<f64>) {
     let (q, radial) = to_profile_coords(p);
     let (n, other) = hole.nearest_faces(q);
@@ -242,7 +243,7 @@ pub fn peg_sdf(
     geometry: &Geometry,
     peg: &Profile,
     p: &Vector3<f64>,
-    hint: &[Vector3<f64>],
+    hint: &dyn Fn() -> [Vector3<f64>; 2],
 ) -> (f64, Vector3<f64>) {
     let (q, radial) = to_profile_coords(p);
     let (n, other) = peg.nearest_faces(q);

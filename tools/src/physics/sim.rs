@@ -172,11 +172,9 @@ pub struct Cell {
     contacts: Vec<ActiveContact>,
     scratch: Vec<Contact>,
     tracker: Tracker,
+    /// Joint damping coefficients (lateral, axial, tilt, twist), from the damping ratio.
+    joint_damping: [f64; 4],
     joint_wrench: (Vector3<f64>, Vector3<f64>),
-}
-
-fn isotropic_xy(xy: f64, z: f64) -> Matrix3<f64> {
-    Matrix3::from_diagonal(&Vector3::new(xy, xy, z))
 }
 
 impl Cell {
@@ -191,6 +189,16 @@ impl Cell {
             m * r * r / 2.0,
         ));
         let pose = mount * Translation3::new(0.0, 0.0, -l);
+        let j = config.joint;
+        // Tilt about the sensor end: the peg's inertia about its end, I + m (l/2)².
+        let end_inertia = inertia[(0, 0)] + m * (l / 2.0).powi(2);
+        let critical = |k: f64, mass: f64| 2.0 * j.damping_ratio * (k * mass).sqrt();
+        let joint_damping = [
+            critical(j.lateral, m),
+            critical(j.axial, m),
+            critical(j.tilt, end_inertia),
+            critical(j.twist, inertia[(2, 2)]),
+        ];
         Self {
             config,
             model: ContactModel::new(config.geometry),
@@ -209,6 +217,7 @@ impl Cell {
             contacts: Vec::new(),
             scratch: Vec::new(),
             tracker: ContactModel::new(config.geometry).tracker(),
+            joint_damping,
             joint_wrench: (Vector3::zeros(), Vector3::zeros()),
         }
     }
@@ -330,27 +339,27 @@ impl Cell {
         let rot = self.pose.rotation.to_rotation_matrix();
         let r = rot.matrix();
 
-        // The joint: a spring-damper between the mount and the peg's sensor end.
+        // The joint: a spring-damper between the mount and the peg's sensor end,
+        // diagonal in the peg frame.
         let j = self.config.joint;
-        let k_lin = r * isotropic_xy(j.lateral, j.axial) * r.transpose();
-        let k_rot = r * isotropic_xy(j.tilt, j.twist) * r.transpose();
         let inertia_w = r * self.inertia * r.transpose();
         let arm = self.attachment() - com;
-        let inertia_at_end = self.inertia[(0, 0)] + m * arm.norm_squared();
-        let c_lin =
-            r * isotropic_xy(
-                2.0 * j.damping_ratio * (j.lateral * m).sqrt(),
-                2.0 * j.damping_ratio * (j.axial * m).sqrt(),
-            ) * r.transpose();
-        let c_rot =
-            r * isotropic_xy(
-                2.0 * j.damping_ratio * (j.tilt * inertia_at_end).sqrt(),
-                2.0 * j.damping_ratio * (j.twist * self.inertia[(2, 2)]).sqrt(),
-            ) * r.transpose();
         let (e_p, e_r) = self.joint_error();
         let v_end = self.linear + self.angular.cross(&arm);
-        let f_joint = k_lin * e_p + c_lin * (self.servo.linear - v_end);
-        let t_joint = k_rot * e_r + c_rot * (self.servo.angular - self.angular);
+        let rt = r.transpose();
+        let (e_p_local, v_local) = (rt * e_p, rt * (self.servo.linear - v_end));
+        let (e_r_local, w_local) = (rt * e_r, rt * (self.servo.angular - self.angular));
+        let c = &self.joint_damping;
+        let f_joint = r * Vector3::new(
+            j.lateral * e_p_local.x + c[0] * v_local.x,
+            j.lateral * e_p_local.y + c[0] * v_local.y,
+            j.axial * e_p_local.z + c[1] * v_local.z,
+        );
+        let t_joint = r * Vector3::new(
+            j.tilt * e_r_local.x + c[2] * w_local.x,
+            j.tilt * e_r_local.y + c[2] * w_local.y,
+            j.twist * e_r_local.z + c[3] * w_local.z,
+        );
         self.joint_wrench = (f_joint, t_joint);
 
         let mut force = f_joint + Vector3::new(0.0, 0.0, -m * self.config.gravity);

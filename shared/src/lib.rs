@@ -14,6 +14,7 @@
 //! | [`stability`] | the conditions of Theorem 1 on the 6-D embedding, with margins | eqs. (12)–(15) |
 //! | [`link`] | the HDD→PC link frames (postcard + CRC-32C + COBS) and 64-bit timestamps | — |
 //! | [`ati`] | the ATI F/T CAN OEM protocol: codec, sensor session over `embedded-can`, status word | — |
+//! | [`hdd`] | the HDD's sampling scheduler: tick → poll → sample or gap, commands | — |
 //!
 //! Conventions, stated once (see also `docs/conventions.md`):
 //! - SI units everywhere (m, s, N, N·m, rad).
@@ -32,5 +33,6 @@ pub mod admittance;
 pub mod ati;
 pub mod frames;
 pub mod gmr;
+pub mod hdd;
 pub mod link;
 pub mod stability;

@@ -38,6 +38,8 @@ enum Command {
     /// Learning from demonstrations: fit, predict, score, DTW.
     #[command(subcommand)]
     Learn(host::learn::cli::LearnCommand),
+    /// The HDD's sample stream (serial device, pty or file): rate, gaps, CRC errors.
+    Hdd(host::hdd::HddArgs),
     /// The Mini45 on a SocketCAN interface (`can0` at the cell, `vcan0` in tests).
     Sensor {
         #[command(flatten)]
@@ -192,6 +194,7 @@ fn run(cli: Cli) -> Result<ExitCode, Box<dyn std::error::Error>> {
         }
         Command::Model(ModelCommand::Report { path, stability }) => report_model(&path, &stability),
         Command::Learn(cmd) => host::learn::cli::run(cmd),
+        Command::Hdd(args) => host::hdd::run(args),
         Command::Sensor { bus, command } => sensor(&bus, command),
     }
 }

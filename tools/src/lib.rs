@@ -2,6 +2,7 @@
 //! real cell. So far the virtual FANUC (Stream Motion on UDP).
 
 pub mod hdd;
+pub mod cell;
 pub mod mini45;
 pub mod physics;
 pub mod virtual_fanuc;

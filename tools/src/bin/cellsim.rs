@@ -1,10 +1,14 @@
-//! `cellsim`: the virtual cell. Starts the virtual FANUC on 127.0.0.1:60015 and serves until
-//! killed.
+//! `cellsim`: the virtual cell. Starts the virtual FANUC on 127.0.0.1:60015 with the
+//! peg-hole physics following its flange, and (with `--can vcan0`) the virtual Mini45
+//! reading the physics on a SocketCAN interface; serves until killed.
 
 use std::net::SocketAddr;
 use std::time::Duration;
 
 use clap::{Parser, ValueEnum};
+use tools::cell::{Layout, PhysicsHook};
+use tools::mini45::{Mini45Config, VirtualMini45, serve};
+use tools::physics::sim::CellConfig;
 use tools::virtual_fanuc::{self, Clock, Config, Phase, Server, VirtualFanuc};
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
@@ -30,6 +34,15 @@ struct Args {
     /// Commands buffered before motion starts ($STMO.$START_MOVE).
     #[arg(long, default_value_t = Config::default().start_depth)]
     start_depth: usize,
+    /// Serve the virtual Mini45, loaded by the physics, on this SocketCAN interface.
+    #[arg(long)]
+    can: Option<String>,
+    /// Height of the peg tip above the hole at the robot's home pose, mm.
+    #[arg(long, default_value_t = 5.0)]
+    approach_mm: f64,
+    /// Sensor origin's distance from the flange along the tool axis, mm.
+    #[arg(long, default_value_t = 30.0)]
+    sensor_offset_mm: f64,
 }
 
 fn main() -> std::io::Result<()> {
@@ -44,9 +57,28 @@ fn main() -> std::io::Result<()> {
         ClockMode::LockStep => Clock::LOCK_STEP,
     };
     let mut robot = VirtualFanuc::new(cfg);
-    // Say why the robot stopped, once per stop.
+    let home = robot.flange();
+    let physics = CellConfig::default();
+    let layout = Layout::below(
+        &home,
+        args.sensor_offset_mm * 1e-3,
+        physics.geometry.peg_length,
+        args.approach_mm * 1e-3,
+    );
+    let mut hook = PhysicsHook::new(physics, layout, &home, cfg.cycle.as_secs_f64());
+    if let Some(interface) = args.can.clone() {
+        let sensor = VirtualMini45::new(Mini45Config::default(), Box::new(hook.load()))
+            .ok_or_else(|| std::io::Error::other("singular calibration"))?;
+        std::thread::spawn(move || {
+            if let Err(e) = serve(sensor, &interface, Default::default()) {
+                eprintln!("cellsim: virtual Mini45 on {interface}: {e}");
+            }
+        });
+    }
+    // Follow the flange with the physics; say why the robot stopped, once per stop.
     let mut last = Phase::Idle;
     robot.set_hook(move |cycle| {
+        hook.on_cycle(cycle);
         if cycle.phase != last {
             if let Phase::Faulted(alarm) = cycle.phase {
                 eprintln!("cellsim: seq {}: robot stopped: {alarm}", cycle.seq);
@@ -56,7 +88,7 @@ fn main() -> std::io::Result<()> {
     });
     let server = Server::spawn(args.addr, clock, robot)?;
     eprintln!(
-        "cellsim: virtual FANUC (LR Mate 200iD/7L) on {} ({:?}, {} ms cycle, start depth {})",
+        "cellsim: virtual FANUC (LR Mate 200iD/7L) on {} ({:?}, {} ms cycle, start depth {}), peg-hole physics following the flange",
         server.local_addr(),
         args.clock,
         cfg.cycle.as_millis(),

@@ -1,8 +1,9 @@
 //! The virtual cell: simulated hardware that `pegctl` talks to over the same sockets as the
-//! real cell. So far the virtual FANUC (Stream Motion on UDP).
+//! real cell: the virtual FANUC (Stream Motion on UDP), the virtual Mini45 (CAN), the
+//! virtual HDD, the peg-hole physics, and the cell that wires them together.
 
-pub mod hdd;
 pub mod cell;
+pub mod hdd;
 pub mod mini45;
 pub mod physics;
 pub mod virtual_fanuc;

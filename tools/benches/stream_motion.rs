@@ -106,6 +106,13 @@ fn main() {
     .expect("server");
     let (_, mut periods) = stream(&real_time, REAL_TIME_CYCLES);
     periods.remove(0);
+    let slow: Vec<_> = periods
+        .iter()
+        .enumerate()
+        .filter(|(_, p)| p.as_millis() > 12)
+        .map(|(i, p)| (i, p.as_micros(), periods[i + 1].as_micros()))
+        .collect();
+    eprintln!("DEBUG slow {slow:?}");
     periods.sort();
     println!(
         "real-time status period (8 ms nominal), {} cycles: p50 {:.3} ms, p99 {:.3} ms, max {:.3} ms",

@@ -364,12 +364,15 @@ impl Clock {
     };
 }
 
-/// A [`VirtualFanuc`] on a UDP socket, in its own thread.
+/// A [`VirtualFanuc`] on a UDP socket: one thread receives, one keeps the clock.
+///
+/// The clock thread sleeps (`nanosleep`, precise) rather than waiting on a socket timeout,
+/// which the kernel rounds up to its tick and which made whole cycles late.
 pub struct Server {
     robot: Arc<Mutex<VirtualFanuc>>,
     stop: Arc<AtomicBool>,
     addr: SocketAddr,
-    thread: Option<JoinHandle<io::Result<()>>>,
+    threads: Vec<JoinHandle<io::Result<()>>>,
 }
 
 /// The default address: the controller's port on loopback.
@@ -377,24 +380,78 @@ pub fn default_addr() -> SocketAddr {
     SocketAddr::from(([127, 0, 0, 1], PORT))
 }
 
+/// What both threads share.
+struct Shared {
+    socket: UdpSocket,
+    robot: Arc<Mutex<VirtualFanuc>>,
+    stop: Arc<AtomicBool>,
+    clock: Clock,
+    /// When the last cycle ran, for the lock-step watchdog.
+    last_tick: Mutex<Instant>,
+}
+
+impl Shared {
+    fn robot(&self) -> MutexGuard<'_, VirtualFanuc> {
+        lock(&self.robot)
+    }
+
+    /// Runs a cycle and sends its status while still holding the robot, so statuses from
+    /// the two threads leave in sequence order.
+    fn tick(&self, robot: &mut VirtualFanuc) -> io::Result<()> {
+        *lock(&self.last_tick) = Instant::now();
+        match robot.tick() {
+            Some((peer, status)) => send(&self.socket, &FromRobot::Status(status), peer),
+            None => Ok(()),
+        }
+    }
+}
+
+/// A hook that panicked poisons the lock; the state is still worth reading.
+fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 impl Server {
     /// Binds `addr` (port 0 picks one) and starts serving `robot`.
     pub fn spawn(addr: SocketAddr, clock: Clock, robot: VirtualFanuc) -> io::Result<Self> {
         let socket = UdpSocket::bind(addr)?;
+        // Only so the receiver notices a shutdown; timing comes from the clock thread.
+        socket.set_read_timeout(Some(POLL))?;
         let addr = socket.local_addr()?;
         let robot = Arc::new(Mutex::new(robot));
         let stop = Arc::new(AtomicBool::new(false));
-        let thread = {
-            let (robot, stop) = (robot.clone(), stop.clone());
-            std::thread::Builder::new()
-                .name("virtual-fanuc".into())
-                .spawn(move || serve(&socket, clock, &robot, &stop))?
-        };
+        let shared = Arc::new(Shared {
+            socket,
+            robot: robot.clone(),
+            stop: stop.clone(),
+            clock,
+            last_tick: Mutex::new(Instant::now()),
+        });
+        let mut threads = Vec::with_capacity(2);
+        for (name, run) in [
+            (
+                "virtual-fanuc-rx",
+                receive_loop as fn(&Shared) -> io::Result<()>,
+            ),
+            ("virtual-fanuc-clock", clock_loop),
+        ] {
+            let shared = shared.clone();
+            let spawned = std::thread::Builder::new()
+                .name(name.into())
+                .spawn(move || run(&shared));
+            match spawned {
+                Ok(t) => threads.push(t),
+                Err(e) => {
+                    stop.store(true, Ordering::Relaxed);
+                    return Err(e);
+                }
+            }
+        }
         Ok(Self {
             robot,
             stop,
             addr,
-            thread: Some(thread),
+            threads,
         })
     }
 
@@ -404,22 +461,24 @@ impl Server {
 
     /// The controller, to read (or drive) between cycles.
     pub fn robot(&self) -> MutexGuard<'_, VirtualFanuc> {
-        // A hook that panicked poisons the lock; the state is still worth reading.
-        self.robot.lock().unwrap_or_else(|e| e.into_inner())
+        lock(&self.robot)
     }
 
-    /// Stops the thread and returns how it ended.
+    /// Stops both threads and returns how they ended.
     pub fn shutdown(mut self) -> io::Result<()> {
         self.halt()
     }
 
     fn halt(&mut self) -> io::Result<()> {
         self.stop.store(true, Ordering::Relaxed);
-        match self.thread.take().map(JoinHandle::join) {
-            Some(Ok(result)) => result,
-            Some(Err(_)) => Err(io::Error::other("virtual FANUC thread panicked")),
-            None => Ok(()),
+        let mut result = Ok(());
+        for t in self.threads.drain(..) {
+            let ended = t
+                .join()
+                .unwrap_or_else(|_| Err(io::Error::other("virtual FANUC thread panicked")));
+            result = result.and(ended);
         }
+        result
     }
 }
 
@@ -429,67 +488,65 @@ impl Drop for Server {
     }
 }
 
-/// How often the loop looks at its stop flag when nothing else wakes it.
+/// How often the threads look at the stop flag when nothing else wakes them.
 const POLL: Duration = Duration::from_millis(20);
 
-fn serve(
-    socket: &UdpSocket,
-    clock: Clock,
-    robot: &Mutex<VirtualFanuc>,
-    stop: &AtomicBool,
-) -> io::Result<()> {
-    let lock = || robot.lock().unwrap_or_else(|e| e.into_inner());
-    let cycle = lock().config().cycle;
-    let send_status = |out: Option<(SocketAddr, Status)>| -> io::Result<()> {
-        if let Some((peer, status)) = out {
-            send(socket, &FromRobot::Status(status), peer)?;
-        }
-        Ok(())
-    };
+fn receive_loop(shared: &Shared) -> io::Result<()> {
     let mut buf = [0u8; 1500];
-    let mut next = Instant::now() + cycle;
-    while !stop.load(Ordering::Relaxed) {
-        let now = Instant::now();
-        if now >= next {
-            send_status(lock().tick())?;
-            let period = match clock {
-                Clock::RealTime => cycle,
-                Clock::LockStep { watchdog } => watchdog,
-            };
-            // After a stall, resume the schedule rather than burst the missed cycles.
-            next = (next + period).max(now);
-            continue;
-        }
-        socket.set_read_timeout(Some((next - now).min(POLL)))?;
-        let (n, from) = match socket.recv_from(&mut buf) {
+    while !shared.stop.load(Ordering::Relaxed) {
+        let (n, from) = match shared.socket.recv_from(&mut buf) {
             Ok(got) => got,
+            // Timeout, a signal, or a port unreachable from a client that went away.
             Err(e)
                 if matches!(
                     e.kind(),
-                    io::ErrorKind::WouldBlock | io::ErrorKind::TimedOut
-                ) =>
-            {
-                continue;
-            }
-            // Port unreachable from a client that went away, or a signal: keep serving.
-            Err(e)
-                if matches!(
-                    e.kind(),
-                    io::ErrorKind::ConnectionRefused | io::ErrorKind::Interrupted
+                    io::ErrorKind::WouldBlock
+                        | io::ErrorKind::TimedOut
+                        | io::ErrorKind::Interrupted
+                        | io::ErrorKind::ConnectionRefused
                 ) =>
             {
                 continue;
             }
             Err(e) => return Err(e),
         };
-        let mut robot = lock();
+        let mut robot = shared.robot();
         let received = robot.receive(&buf[..n], from);
         if let Some(reply) = received.reply {
-            send(socket, &reply, from)?;
+            send(&shared.socket, &reply, from)?;
         }
-        if let (Clock::LockStep { watchdog }, true) = (clock, received.step) {
-            send_status(robot.tick())?;
-            next = Instant::now() + watchdog;
+        if received.step && matches!(shared.clock, Clock::LockStep { .. }) {
+            shared.tick(&mut robot)?;
+        }
+    }
+    Ok(())
+}
+
+fn clock_loop(shared: &Shared) -> io::Result<()> {
+    let cycle = shared.robot().config().cycle;
+    let mut next = Instant::now() + cycle;
+    while !shared.stop.load(Ordering::Relaxed) {
+        match shared.clock {
+            Clock::RealTime => {
+                let now = Instant::now();
+                if now < next {
+                    std::thread::sleep((next - now).min(POLL));
+                    continue;
+                }
+                shared.tick(&mut shared.robot())?;
+                // After a stall, drop the missed cycles rather than send them in a burst.
+                next += cycle;
+                if next <= now {
+                    next = now + cycle;
+                }
+            }
+            Clock::LockStep { watchdog } => {
+                std::thread::sleep(POLL.min(watchdog));
+                let mut robot = shared.robot();
+                if lock(&shared.last_tick).elapsed() >= watchdog {
+                    shared.tick(&mut robot)?;
+                }
+            }
         }
     }
     Ok(())

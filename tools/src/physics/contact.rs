@@ -14,7 +14,7 @@ use nalgebra::{Isometry3, Point3, Vector3};
 
 use super::geometry::{Geometry, Profile, hole_sdf, peg_sdf};
 
-const SAMPLES: usize = 24;
+const SAMPLES: usize = 16;
 const REFINE_ITERATIONS: usize = 30;
 /// Bumps estimated to stay this far from contact are not refined. The depth along an
 /// edge circle is smooth away from the other body's corners, where the parabola's

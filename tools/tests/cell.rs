@@ -91,3 +91,27 @@ fn the_peg_follows_the_flange_into_the_hole_and_the_sensor_reads_the_physics() {
     // The flange kept going 0.5 mm past the bottom: the 20 kN/m axial compliance pushes ~10 N.
     assert!(max_axial > 5.0, "the bottom pushes back: {max_axial} N");
 }
+
+#[test]
+fn a_run_is_bit_for_bit_reproducible() {
+    // The same commands give the same sensor trace to the last bit: nothing in the
+    // physics depends on wall time, thread timing or hash order.
+    let run = || {
+        let home = VirtualFanuc::new(Config::default()).flange();
+        let config = CellConfig::default();
+        let layout = Layout::below(&home, 0.03, config.geometry.peg_length, 1e-3);
+        let mut hook = PhysicsHook::new(config, layout, &home, 0.008);
+        let tilt = nalgebra::UnitQuaternion::from_euler_angles(0.004, -0.003, 0.0);
+        let mut trace = Vec::new();
+        for k in 0..300u32 {
+            let travel = 0.010 * 0.008 * f64::from(k);
+            let flange = home * nalgebra::Isometry3::from_parts(Translation3::new(0.4e-3, 0.0, travel), tilt);
+            hook.on_cycle(&Cycle { seq: k, time: 0.008 * f64::from(k), executed: None, joints: [0.0; 6], flange, phase: Phase::Streaming });
+            trace.extend(hook.load().get().map(f64::to_bits));
+        }
+        trace
+    };
+    let (a, b) = (run(), run());
+    assert!(a.iter().any(|x| f64::from_bits(*x).abs() > 1.0), "the run made contact");
+    assert_eq!(a, b);
+}

@@ -111,7 +111,9 @@ pub fn tip_twists(
             let dt = times[hi] - times[lo];
             let v_world = (poses[hi].position - poses[lo].position) / dt;
             let turn = poses[hi].rotation * poses[lo].rotation.inverse();
-            let w_world = turn.scaled_axis() / dt;
+            // Through a quaternion: `Rotation3::scaled_axis` takes acos of the trace,
+            // which rounding pushes past 1 for a body at rest (NaN).
+            let w_world = nalgebra::UnitQuaternion::from_rotation_matrix(&turn).scaled_axis() / dt;
             // The body twist: velocity of the body origin and angular velocity, in body axes.
             let to_body = poses[i].rotation.inverse();
             let body: Twist<MarkerBody> = Twist::new(
@@ -149,6 +151,25 @@ pub fn wrenches_at_tip(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_body_at_rest_has_zero_velocity_not_nan() {
+        // Identical rotation matrices: their product's trace rounds past 3, which
+        // `Rotation3::angle` turns into NaN; the quaternion path does not.
+        let rotation = Rotation3::from_euler_angles(0.1, 0.0, 0.3);
+        let poses = vec![
+            Pose {
+                rotation,
+                position: Vector3::new(0.01, 0.0, 0.15)
+            };
+            50
+        ];
+        let times: Vec<f64> = (0..50).map(|i| i as f64 / 960.0).collect();
+        let tip =
+            Transform::<MarkerBody, Tip>::new(Rotation3::identity(), Vector3::new(0.0, 0.0, -0.15));
+        let v = tip_twists(&times, &poses, &tip, &VelocityOptions::default()).expect("finite");
+        assert!(v.iter().flatten().all(|x| *x == 0.0), "{:?}", &v[..2]);
+    }
 
     #[test]
     fn tip_velocity_of_a_screw_motion_matches_the_analytic_one() {

@@ -105,13 +105,24 @@ fn a_run_is_bit_for_bit_reproducible() {
         let mut trace = Vec::new();
         for k in 0..300u32 {
             let travel = 0.010 * 0.008 * f64::from(k);
-            let flange = home * nalgebra::Isometry3::from_parts(Translation3::new(0.4e-3, 0.0, travel), tilt);
-            hook.on_cycle(&Cycle { seq: k, time: 0.008 * f64::from(k), executed: None, joints: [0.0; 6], flange, phase: Phase::Streaming });
+            let flange = home
+                * nalgebra::Isometry3::from_parts(Translation3::new(0.4e-3, 0.0, travel), tilt);
+            hook.on_cycle(&Cycle {
+                seq: k,
+                time: 0.008 * f64::from(k),
+                executed: None,
+                joints: [0.0; 6],
+                flange,
+                phase: Phase::Streaming,
+            });
             trace.extend(hook.load().get().map(f64::to_bits));
         }
         trace
     };
     let (a, b) = (run(), run());
-    assert!(a.iter().any(|x| f64::from_bits(*x).abs() > 1.0), "the run made contact");
+    assert!(
+        a.iter().any(|x| f64::from_bits(*x).abs() > 1.0),
+        "the run made contact"
+    );
     assert_eq!(a, b);
 }

@@ -1,7 +1,7 @@
 //! Stream Motion over loopback: the client against the virtual FANUC.
 //!
-//! Prints the round-trip latency per cycle (command sent → next status received, lock-step
-//! clock), the lock-step speed in cycles per second, and the real-time clock's status period.
+//! Prints the round-trip latency per cycle (from the client's `send`, its checks included, to
+//! the next status received; lock-step clock), the lock-step speed in cycles per second, and the real-time clock's status period.
 //! Run: `cargo bench -p tools --bench stream_motion`.
 
 use std::net::SocketAddr;
@@ -31,7 +31,7 @@ fn client(server: &Server) -> Client {
 }
 
 /// Streams `cycles` Cartesian targets, 30 mm moves back and forth, and returns the time
-/// from each command to the status after it, and the time between statuses.
+/// from each `send` to the status after it, and the time between statuses.
 fn stream(server: &Server, cycles: usize) -> (Vec<Duration>, Vec<Duration>) {
     let mut c = client(server);
     c.fetch_limits().expect("limits");
@@ -58,8 +58,10 @@ fn stream(server: &Server, cycles: usize) -> (Vec<Duration>, Vec<Duration>) {
             t = 0.0;
         }
         let last = i + 1 == cycles;
-        c.send(Target::Cartesian(mv.at(t)), last).expect("send");
+        let pose = mv.at(t);
+        // From the start of the answer (the client's checks, IK included) to the next status.
         let sent = Instant::now();
+        c.send(Target::Cartesian(pose), last).expect("send");
         c.next_status().expect("status");
         let now = Instant::now();
         round_trips.push(now - sent);
@@ -86,7 +88,7 @@ fn main() {
     rtt.sort();
     let rate = LOCK_STEP_CYCLES as f64 / elapsed.as_secs_f64();
     println!(
-        "lock-step round trip (command sent -> next status), {} cycles: p50 {:.1} us, p99 {:.1} us, max {:.1} us",
+        "lock-step round trip (send() -> next status received), {} cycles: p50 {:.1} us, p99 {:.1} us, max {:.1} us",
         LOCK_STEP_CYCLES,
         percentile(&rtt, 0.50).as_secs_f64() * 1e6,
         percentile(&rtt, 0.99).as_secs_f64() * 1e6,

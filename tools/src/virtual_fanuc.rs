@@ -184,6 +184,12 @@ impl VirtualFanuc {
         self.peer
     }
 
+    /// Streaming out its buffer after the last-data command: the client sends nothing more,
+    /// so a lock-step clock runs these cycles without waiting for one.
+    pub fn is_finishing(&self) -> bool {
+        self.phase == Phase::Streaming && self.buffer.last_queued()
+    }
+
     /// Calls `hook` after every cycle.
     pub fn set_hook(&mut self, hook: impl FnMut(&Cycle) + Send + 'static) {
         self.hook = Some(Box::new(hook));
@@ -517,6 +523,9 @@ fn receive_loop(shared: &Shared) -> io::Result<()> {
         }
         if received.step && matches!(shared.clock, Clock::LockStep { .. }) {
             shared.tick(&mut robot)?;
+            while robot.is_finishing() {
+                shared.tick(&mut robot)?;
+            }
         }
     }
     Ok(())

@@ -310,6 +310,11 @@ impl CommandBuffer {
     pub fn is_ended(&self) -> bool {
         self.ended
     }
+    /// The last-data command is queued but not yet executed: no answer will come for the
+    /// cycles until it runs.
+    pub fn last_queued(&self) -> bool {
+        self.queue.back().is_some_and(|c| c.last)
+    }
     /// Any command received since the start.
     pub fn any_received(&self) -> bool {
         self.last_seq.is_some()

@@ -1,0 +1,6 @@
+/* qemu's mps2-an386 (Cortex-M4F): 4 MiB code SSRAM at 0, 4 MiB data SSRAM. */
+MEMORY
+{
+  FLASH : ORIGIN = 0x00000000, LENGTH = 4M
+  RAM   : ORIGIN = 0x20000000, LENGTH = 4M
+}

@@ -33,8 +33,15 @@ step "tests" cargo test --workspace --no-fail-fast
 
 if rustup target list --installed 2>/dev/null | grep -qx thumbv7em-none-eabihf; then
     step "shared for thumbv7em-none-eabihf (no_std)" cargo build -p shared --release --target thumbv7em-none-eabihf
+    step "firmware release build, flash/RAM (tools/firmware-tests.sh build)" ./tools/firmware-tests.sh build
+    if command -v qemu-system-arm >/dev/null; then
+        step "firmware arithmetic on qemu's Cortex-M4F (tools/firmware-tests.sh qemu)" ./tools/firmware-tests.sh qemu
+    else
+        missing "firmware arithmetic on qemu's Cortex-M4F" "qemu-system-arm not installed; apt-get install qemu-system-arm"
+    fi
 else
     missing "shared for thumbv7em-none-eabihf (no_std)" "target not installed; run: rustup target add thumbv7em-none-eabihf"
+    missing "firmware build and qemu Cortex-M4F tests" "target not installed; run: rustup target add thumbv7em-none-eabihf"
 fi
 
 # The CAN tests on a real vcan0 (directly, or in a qemu VM where this kernel has no CAN).

@@ -67,6 +67,22 @@ pub struct StreamReport {
     pub next_seq: Option<u32>,
     /// The link layer's own counts.
     pub link: LinkStats,
+    /// Why reading stopped.
+    pub end: StreamEnd,
+}
+
+/// Why [`read_stream`] stopped.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum StreamEnd {
+    /// The source ended (end of file).
+    #[default]
+    EndOfStream,
+    /// The slot limit was reached.
+    SlotLimit,
+    /// Nothing arrived for the port's timeout.
+    Idle,
+    /// The device failed (unplugged board, closed pty); what came before is counted.
+    DeviceError(io::ErrorKind),
 }
 
 /// Rejected frames by cause.
@@ -110,7 +126,8 @@ impl StreamReport {
         format!(
             "{} bytes, {} slots: {} samples ({} with status errors) at {rate} board time\n\
              gaps reported by the board: {} slots in {} messages ({timeout} sensor timeout, {bus} bus error, {overrun} overrun)\n\
-             lost on the link: {} slots; rejected frames: {} ({} CRC, {} framing, {} undecodable, {} truncated); {} restarts, {} unexpected\n",
+             lost on the link: {} slots; rejected frames: {} ({} CRC, {} framing, {} undecodable, {} truncated); {} restarts, {} unexpected\n\
+             ended: {:?}\n",
             self.bytes,
             self.slots(),
             self.samples,
@@ -125,6 +142,7 @@ impl StreamReport {
             self.rejected.truncated,
             self.restarts,
             self.unexpected,
+            self.end,
         )
     }
 }
@@ -229,33 +247,33 @@ pub struct ReadLimits {
     pub slots: Option<u64>,
 }
 
-/// Reads `source` until it ends or a limit is reached. A serial read timeout
-/// (nothing for the port's timeout) ends the stream like an end of file.
+/// Reads `source` until it ends, a limit is reached, nothing arrives for the
+/// port's timeout, or the device fails; [`StreamReport::end`] says which, and
+/// everything read before counts.
 pub fn read_stream(
     source: &mut impl Read,
     limits: ReadLimits,
     mut on_message: impl FnMut(&Message),
-) -> Result<StreamReport, HddError> {
+) -> StreamReport {
     let mut reader = StreamReader::new();
     let mut buf = [0u8; 4096];
-    loop {
+    let end = loop {
         if limits.slots.is_some_and(|n| reader.report().slots() >= n) {
-            break;
+            break StreamEnd::SlotLimit;
         }
         let n = match source.read(&mut buf) {
-            Ok(0) => break,
+            Ok(0) => break StreamEnd::EndOfStream,
             Ok(n) => n,
             Err(e) if e.kind() == io::ErrorKind::Interrupted => continue,
-            Err(e) if e.kind() == io::ErrorKind::TimedOut => break,
-            Err(e) => {
-                reader.finish();
-                return Err(e.into());
-            }
+            Err(e) if e.kind() == io::ErrorKind::TimedOut => break StreamEnd::Idle,
+            Err(e) => break StreamEnd::DeviceError(e.kind()),
         };
         reader.push(&buf[..n], &mut on_message);
-    }
+    };
     reader.finish();
-    Ok(reader.report().clone())
+    let mut report = reader.report().clone();
+    report.end = end;
+    report
 }
 
 /// One command as a link frame.
@@ -320,7 +338,8 @@ pub struct HddArgs {
     pub verbose: bool,
 }
 
-/// Runs `pegctl hdd`. Exits with status 4 when frames were rejected or slots lost.
+/// Runs `pegctl hdd`. Exits with status 4 when frames were rejected, slots lost or
+/// the device failed.
 pub fn run(args: HddArgs) -> Result<std::process::ExitCode, Box<dyn std::error::Error>> {
     let limits = ReadLimits { slots: args.slots };
     let verbose = args.verbose;
@@ -342,22 +361,28 @@ pub fn run(args: HddArgs) -> Result<std::process::ExitCode, Box<dyn std::error::
                 commands.push(Command::Start);
             }
             send_commands(&mut port, &commands)?;
-            let report = read_stream(&mut port, limits, print)?;
-            if args.start {
-                send_commands(&mut port, &[Command::Stop])?;
+            let report = read_stream(&mut port, limits, print);
+            // Best effort: a board (or virtual board) that has gone away needs no stop.
+            if args.start
+                && let Err(e) = send_commands(&mut port, &[Command::Stop])
+            {
+                eprintln!("pegctl hdd: stop not sent: {e}");
             }
             report
         }
         (None, Some(path)) if path.as_os_str() == "-" => {
-            read_stream(&mut io::stdin().lock(), limits, print)?
+            read_stream(&mut io::stdin().lock(), limits, print)
         }
-        (None, Some(path)) => read_stream(&mut std::fs::File::open(path)?, limits, print)?,
+        (None, Some(path)) => read_stream(&mut std::fs::File::open(path)?, limits, print),
         (None, None) => return Err("give --device or --file".into()),
     };
     print!("{}", report.summary());
-    Ok(if report.rejected.total() > 0 || report.lost_slots > 0 {
-        std::process::ExitCode::from(4)
-    } else {
-        std::process::ExitCode::SUCCESS
-    })
+    let failed = matches!(report.end, StreamEnd::DeviceError(_));
+    Ok(
+        if failed || report.rejected.total() > 0 || report.lost_slots > 0 {
+            std::process::ExitCode::from(4)
+        } else {
+            std::process::ExitCode::SUCCESS
+        },
+    )
 }

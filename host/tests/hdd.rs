@@ -69,7 +69,7 @@ fn damaged_and_truncated_frames_are_counted_by_cause_and_lose_only_themselves() 
             .map(|(_, body)| body.to_vec())
             .unwrap(),
     );
-    let report = read_stream(&mut bytes.as_slice(), ReadLimits::default(), |_| {}).unwrap();
+    let report = read_stream(&mut bytes.as_slice(), ReadLimits::default(), |_| {});
     assert_eq!(report.samples, 3);
     assert_eq!(report.lost_slots, 1, "sample 2");
     assert_eq!(report.rejected.crc + report.rejected.framing, 1);
@@ -81,7 +81,8 @@ fn the_reader_stops_at_the_slot_limit() {
     let bytes = stream(&(0..100).map(sample).collect::<Vec<_>>());
     // The source hands out small reads, as a serial port does.
     let mut source = ChunkedReader(&bytes, 7);
-    let report = read_stream(&mut source, ReadLimits { slots: Some(10) }, |_| {}).unwrap();
+    let report = read_stream(&mut source, ReadLimits { slots: Some(10) }, |_| {});
+    assert_eq!(report.end, host::hdd::StreamEnd::SlotLimit);
     assert!(report.slots() >= 10 && report.slots() < 12, "{report:?}");
 }
 

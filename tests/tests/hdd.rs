@@ -8,7 +8,7 @@ use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 use std::time::Duration;
 
-use host::hdd::{ReadLimits, StreamReport, open_device, read_stream, send_commands};
+use host::hdd::{ReadLimits, StreamEnd, StreamReport, open_device, read_stream, send_commands};
 use shared::link::{Command, Message};
 use tools::hdd::{Pty, ServeLimits, VirtualHdd, serve};
 use tools::mini45::{Mini45Config, VirtualMini45};
@@ -62,8 +62,8 @@ fn stream_through_pty(corrupt_every: Option<u64>) -> (StreamReport, (u64, u64), 
                 previous_time = Some(s.time_us);
             }
         },
-    )
-    .expect("the stream reads");
+    );
+    assert_eq!(report.end, StreamEnd::SlotLimit, "{}", report.summary());
     let hdd = board.join().expect("board thread");
     // For docs/hdd.md (printed with --nocapture, never asserted).
     eprintln!(

@@ -203,8 +203,8 @@ pub struct ServeLimits {
 /// Runs the virtual board on `port` (the pty master): reads commands, streams
 /// slots while started, until a limit is reached.
 pub fn serve(hdd: &mut VirtualHdd, port: &mut File, limits: &ServeLimits) -> io::Result<()> {
-    let wall_start = Instant::now();
-    let sim_start = sim_now(&hdd.clock);
+    // Real-time pacing counts from the first active slot (idle time is not simulated).
+    let mut pace_from: Option<(Instant, u64)> = None;
     let mut buf = [0u8; 256];
     loop {
         if limits.stop.load(Ordering::SeqCst)
@@ -225,14 +225,16 @@ pub fn serve(hdd: &mut VirtualHdd, port: &mut File, limits: &ServeLimits) -> io:
             let n = port.read(&mut buf)?;
             hdd.feed_commands(&buf[..n]);
         }
-        if hdd.active() {
-            hdd.step(port)?;
-            if limits.realtime {
-                let sim_elapsed = sim_now(&hdd.clock) - sim_start;
-                let due = wall_start + Duration::from_micros(sim_elapsed);
-                if let Some(wait) = due.checked_duration_since(Instant::now()) {
-                    std::thread::sleep(wait);
-                }
+        if !hdd.active() {
+            pace_from = None;
+            continue;
+        }
+        hdd.step(port)?;
+        if limits.realtime {
+            let (wall, sim) = *pace_from.get_or_insert((Instant::now(), sim_now(&hdd.clock)));
+            let due = wall + Duration::from_micros(sim_now(&hdd.clock) - sim);
+            if let Some(wait) = due.checked_duration_since(Instant::now()) {
+                std::thread::sleep(wait);
             }
         }
     }

@@ -332,15 +332,16 @@ impl Client {
             return self.fail(Fault::Alarm(alarm));
         }
         self.buffer.status_sent(s.seq);
-        match self.state {
-            State::Finishing if self.buffer.is_ended() => {
-                self.state = State::Finished;
-                self.pending = None;
-                return Ok(s);
-            }
-            State::Finishing => {}
-            _ if !s.flags.ready() => return self.fail(Fault::RobotStopped { seq: s.seq }),
-            _ => self.pending = Some(s),
+        if self.state == State::Finishing && self.buffer.is_ended() {
+            self.state = State::Finished;
+            self.pending = None;
+            return Ok(s);
+        }
+        if !s.flags.ready() {
+            return self.fail(Fault::RobotStopped { seq: s.seq });
+        }
+        if self.state == State::Streaming {
+            self.pending = Some(s);
         }
         Ok(s)
     }

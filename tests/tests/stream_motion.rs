@@ -82,6 +82,50 @@ fn jerk_limited_cartesian_move_reaches_its_target() {
     let _ = c.stop();
 }
 
+/// A cycle as recorded: sequence number, controller time, commanded joints.
+type Recorded = (u32, f64, [f64; 6]);
+
+/// One lock-step run of a Cartesian move: every cycle the robot ran.
+fn lock_step_run() -> Vec<Recorded> {
+    let cfg = Config::default();
+    let mut robot = VirtualFanuc::new(cfg);
+    let cycles: Arc<Mutex<Vec<Recorded>>> = Arc::default();
+    let record = cycles.clone();
+    robot.set_hook(move |c| record.lock().expect("lock").push((c.seq, c.time, c.joints)));
+    let server = Server::spawn(loopback(), Clock::LOCK_STEP, robot).expect("virtual FANUC");
+    let mut c = client_of(server.local_addr(), &cfg);
+    let first = c.start().expect("start");
+    let home = wire::pose_from_wire(&first.cartesian);
+    let b = Bounds {
+        speed: 0.2,
+        acceleration: 1.0,
+        jerk: 10.0,
+    };
+    let mv = LinearMove::new(home, Translation3::new(0.0, 0.04, 0.02) * home, b, b);
+    let n = (mv.duration() / DT).ceil() as u32;
+    for k in 1..=n {
+        c.send(Target::Cartesian(mv.at(k as f64 * DT)), k == n)
+            .expect("send");
+        c.next_status().expect("status");
+    }
+    while c.state() == State::Finishing {
+        c.next_status().expect("status");
+    }
+    let _ = c.stop();
+    server.shutdown().expect("shutdown");
+    cycles.lock().expect("lock").clone()
+}
+
+#[test]
+fn lock_step_runs_are_identical() {
+    let a = lock_step_run();
+    let b = lock_step_run();
+    assert!(a.len() > 50, "the move took {} cycles", a.len());
+    // Bit for bit: the clock is the cycle count, not the wall.
+    assert_eq!(a, b);
+    assert!(a.windows(2).all(|w| w[1].0 == w[0].0 + 1));
+}
+
 /// Limits as the client learns them from the tables (f32 on the wire).
 trait AsSent {
     fn limits_as_sent(&self) -> Limits;

@@ -130,7 +130,7 @@ fn the_learned_admittance_is_the_demonstrators() {
         assert!(len > 0.9 * d && len <= d + 0.01, "{len} s of {d} s");
     }
     let aligned = align_demonstrations(&demos, 0.1).unwrap();
-    assert_eq!(aligned.reference, 1);
+    assert_eq!(aligned.reference, 0, "the shortest (0.8 s) demonstration");
     let fit = gmm::fit(
         &aligned.samples,
         &FitOptions {

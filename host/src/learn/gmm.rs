@@ -46,6 +46,9 @@ const LOG_NEGLIGIBLE: f64 = -69.0;
 /// Fewest samples a component must carry: a full D×D covariance from fewer is
 /// singular, i.e. shaped by `reg_covar` alone.
 pub const MIN_COMPONENT_MASS: f64 = (D + 1) as f64;
+/// A component's smallest variance (standardised units, unregularised) at or below
+/// which it has collapsed onto a point or a plane.
+const MIN_VARIANCE: f64 = 1e-10;
 /// Below this many samples per thread, threads cost more than they save.
 const MIN_CHUNK: usize = 2048;
 
@@ -85,8 +88,8 @@ pub enum FitError {
     #[error("at least one component is needed")]
     NoComponents,
     /// A component collapsed: it carries fewer than `D + 1` samples, or its covariance
-    /// is no wider than `reg_covar` in some direction (it sits on a subspace, e.g. on
-    /// duplicated points).
+    /// has no width (below 1e-10 in standardised units) in some direction: it sits on
+    /// a subspace, e.g. on duplicated points.
     #[error(
         "component {component} collapsed at iteration {iteration} (mass {mass:.3} samples, smallest variance {min_variance:.3e}); try fewer components or remove duplicated samples"
     )]
@@ -423,7 +426,10 @@ fn component_from_moments(
         }
     }
     let min_variance = cov.symmetric_eigenvalues().min();
-    if min_variance.is_nan() || min_variance <= reg_covar {
+    // Collapsed means onto (nearly) one point or plane: a variance that is zero to
+    // rounding. A merely small one is what regression data look like (the velocity
+    // nearly a function of the wrench) and is what `reg_covar` is for.
+    if min_variance.is_nan() || min_variance <= MIN_VARIANCE {
         return Err(collapsed(min_variance));
     }
     for j in 0..D {
@@ -680,7 +686,8 @@ pub fn fit_observed(
     let starts = kmeans(&z, k, options.kmeans_restarts, &mut rng, options.em.threads)?;
     let mut last_error = FitError::NoComponents;
     for (start, clustering) in starts.iter().enumerate() {
-        let run = mixture_from_labels(&z, &clustering.labels, k, options.em.reg_covar)
+        let labels = split_for_small_clusters(&z, &clustering.labels, k);
+        let run = mixture_from_labels(&z, &labels, k, options.em.reg_covar)
             .and_then(|init| em_observed(&z, init, &options.em, observe));
         match run {
             Ok(result) => {
@@ -701,6 +708,52 @@ pub fn fit_observed(
         }
     }
     Err(last_error)
+}
+
+/// The documented repair for K-means++'s taste for outliers: a cluster with too few
+/// samples to estimate a covariance (fewer than `D + 1`; an impact spike of a few
+/// samples often gets its own centre) takes over one half of the largest cluster,
+/// split at the median of that cluster's widest channel; its own samples join the
+/// largest cluster. Labels are otherwise unchanged, so a good clustering passes through.
+pub fn split_for_small_clusters(data: &[Sample], labels: &[usize], k: usize) -> Vec<usize> {
+    let mut labels = labels.to_vec();
+    for small in 0..k {
+        let count = |labels: &[usize], c: usize| labels.iter().filter(|&&l| l == c).count();
+        if count(&labels, small) as f64 >= MIN_COMPONENT_MASS {
+            continue;
+        }
+        let Some(largest) = (0..k).max_by_key(|&c| count(&labels, c)) else {
+            break;
+        };
+        let members: Vec<usize> = (0..labels.len())
+            .filter(|&i| labels[i] == largest)
+            .collect();
+        if members.len() as f64 <= 2.0 * MIN_COMPONENT_MASS + 2.0 {
+            break; // nothing big enough to split: EM will report the collapse
+        }
+        for l in labels.iter_mut().filter(|l| **l == small) {
+            *l = largest;
+        }
+        let spread = |j: usize| {
+            let m = members.iter().map(|&i| data[i][j]).sum::<f64>() / members.len() as f64;
+            members
+                .iter()
+                .map(|&i| (data[i][j] - m).powi(2))
+                .sum::<f64>()
+        };
+        let widest = (0..D)
+            .max_by(|&a, &b| spread(a).total_cmp(&spread(b)))
+            .unwrap_or(0);
+        let mut values: Vec<f64> = members.iter().map(|&i| data[i][widest]).collect();
+        values.sort_by(f64::total_cmp);
+        let median = values[values.len() / 2];
+        for &i in &members {
+            if data[i][widest] >= median {
+                labels[i] = small;
+            }
+        }
+    }
+    labels
 }
 
 /// Free parameters of a K-component full-covariance mixture in D dimensions.
@@ -1069,6 +1122,32 @@ mod tests {
         let data = sample_mixture(&truth(&mut rng), 1500, &mut rng).unwrap();
         let choice = choose_components(&data, 1..=4, &options(1), &mut |_| {}).unwrap();
         assert_eq!(choice.best.mixture.len(), 3, "{:?}", choice.scores);
+    }
+
+    #[test]
+    fn a_cluster_too_small_for_a_covariance_takes_half_of_the_largest() {
+        // 200 points in one blob labelled 0, two outliers labelled 1: cluster 1 cannot
+        // carry a 10-D covariance; after the repair both clusters can, and the outliers
+        // have joined the blob's cluster.
+        let mut rng = StdRng::seed_from_u64(3);
+        let mut data: Vec<Sample> = (0..200)
+            .map(|_| core::array::from_fn(|_| rng.random_range(-1.0..1.0)))
+            .collect();
+        data.push([50.0; D]);
+        data.push([51.0; D]);
+        let mut labels = vec![0usize; 202];
+        labels[200] = 1;
+        labels[201] = 1;
+        let repaired = split_for_small_clusters(&data, &labels, 2);
+        for c in 0..2 {
+            let n = repaired.iter().filter(|&&l| l == c).count();
+            assert!(n as f64 >= MIN_COMPONENT_MASS, "cluster {c}: {n}");
+        }
+        assert_eq!(repaired[200], 0);
+        assert_eq!(repaired[201], 0);
+        // A clustering without small clusters passes through unchanged.
+        let halves: Vec<usize> = (0..202).map(|i| i % 2).collect();
+        assert_eq!(split_for_small_clusters(&data, &halves, 2), halves);
     }
 
     #[test]

@@ -39,7 +39,8 @@ use gmm::{D, Sample};
 /// Demonstrations aligned by DTW, ready to stack into the fit.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Aligned {
-    /// Index of the reference demonstration (the one of median length).
+    /// Index of the reference demonstration (the shortest of at least half the median
+    /// length).
     pub reference: usize,
     /// Every demonstration warped onto the reference's time base, concatenated:
     /// `demos × reference length` samples, in SI units.
@@ -49,19 +50,34 @@ pub struct Aligned {
 }
 
 /// Aligns processed demonstrations (tip wrench and velocity, contact phase only) to
-/// the one of median length with banded DTW on all ten channels, standardised over
-/// all demonstrations, and warps each onto the reference's time base
+/// a short one with banded DTW on all ten channels, standardised over all
+/// demonstrations, and warps each onto the reference's time base
 /// ([`dtw::warp_onto`]). `band_fraction` of the longer sequence is the Sakoe–Chiba
 /// half-width (0.1 for 10 %).
+///
+/// The reference is the shortest demonstration of at least half the median length.
+/// Short, because warping onto a longer reference repeats rows of every shorter
+/// demonstration, and long runs of identical rows are zero-width clusters that EM fits
+/// with collapsed components (seen on the simulated demonstrations with the median as
+/// reference: `tools/src/bin/teach.rs`); onto a short one, reference rows are means of
+/// distinct rows, and the few demonstrations shorter still are stretched at most
+/// twofold. Not the very shortest, because a trial that barely touched would set a
+/// time base of a few dozen samples.
 pub fn align_demonstrations(
     demos: &[Vec<Sample>],
     band_fraction: f64,
 ) -> Result<Aligned, dtw::DtwError> {
     let mut by_length: Vec<usize> = (0..demos.len()).collect();
     by_length.sort_by_key(|&i| demos[i].len());
-    let Some(&reference) = by_length.get(demos.len() / 2) else {
+    let Some(&median) = by_length.get(demos.len() / 2) else {
         return Err(dtw::DtwError::Empty);
     };
+    let half_median = demos[median].len() / 2;
+    let reference = by_length
+        .iter()
+        .copied()
+        .find(|&i| demos[i].len() >= half_median)
+        .unwrap_or(median);
     let flat: Vec<Vec<f64>> = demos.iter().map(|d| d.concat()).collect();
     let views: Vec<&[f64]> = flat.iter().map(Vec::as_slice).collect();
     let standard = dtw::standardise(&views, D)?;
@@ -93,7 +109,7 @@ mod tests {
 
     #[test]
     fn demonstrations_at_different_speeds_align_onto_the_reference() {
-        // One demonstration and copies played at half and double speed.
+        // One demonstration and copies played at half and a third of its speed.
         let base: Vec<Sample> = (0..40)
             .map(|i| {
                 let t = i as f64 / 40.0;
@@ -101,14 +117,23 @@ mod tests {
             })
             .collect();
         let slow: Vec<Sample> = base.iter().flat_map(|s| [*s, *s]).collect();
-        let fast: Vec<Sample> = base.iter().step_by(2).copied().collect();
-        let aligned = align_demonstrations(&[slow, base.clone(), fast], 0.1).unwrap();
-        assert_eq!(aligned.reference, 1);
+        let slower: Vec<Sample> = base.iter().flat_map(|s| [*s, *s, *s]).collect();
+        let aligned = align_demonstrations(&[slow, base.clone(), slower], 0.1).unwrap();
+        assert_eq!(aligned.reference, 1, "the shortest");
         assert_eq!(aligned.samples.len(), 3 * 40);
-        // The slowed copy warps back exactly; the reference onto itself too.
-        assert_eq!(&aligned.samples[..40], &base[..]);
-        assert_eq!(&aligned.samples[40..80], &base[..]);
-        assert_eq!(aligned.costs[..2], [0.0, 0.0]);
+        // The slowed copies warp back (each reference row the mean of two or three
+        // equal rows: exact up to the mean's rounding); the reference onto itself.
+        for k in 0..3 {
+            for (got, want) in aligned.samples[40 * k..40 * (k + 1)].iter().zip(&base) {
+                for c in 0..D {
+                    assert!(
+                        (got[c] - want[c]).abs() <= 1e-12 * want[c].abs().max(1.0),
+                        "demo {k}"
+                    );
+                }
+            }
+        }
+        assert_eq!(aligned.costs, [0.0, 0.0, 0.0]);
         assert!(align_demonstrations(&[], 0.1).is_err());
     }
 }

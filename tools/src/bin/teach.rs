@@ -1,0 +1,215 @@
+//! `teach`: the teaching half of the pipeline in the virtual cell. A simulated person
+//! demonstrates the insertion (default 50 times, from random starts); the rig's raw
+//! streams go through the learning chain (clock fit, resampling, smoothing, tip
+//! transform, contact trim, DTW alignment); a 15-component mixture is fitted; the model
+//! is written and its stability checked; held-out demonstrations measure the
+//! prediction error the paper reports (0.213 ± 2.2 mm/s).
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::Parser;
+use host::learn::gmm::{self, FitOptions, Sample};
+use host::learn::kinematics::VelocityOptions;
+use host::learn::pipeline::{Processing, process};
+use host::learn::structure::theorem1_structure;
+use host::learn::trim::ContactRule;
+use host::learn::{align_demonstrations, gmm::FitError};
+use host::model::ModelFile;
+use host::report::{self, StabilitySettings};
+use shared::admittance::FeedLaw;
+use shared::frames::{Sensor, Tip, Transform, Wrench};
+use tools::demonstrator::{Demonstration, Expert, Rig, Variability, demonstrate, hand_config};
+
+#[derive(Parser)]
+#[command(
+    about = "Teach in the virtual cell: simulated demonstrations → learning → model → stability"
+)]
+struct Args {
+    /// Demonstrations to learn from.
+    #[arg(long, default_value_t = 50)]
+    demos: u64,
+    /// Further demonstrations held out to measure the prediction error.
+    #[arg(long, default_value_t = 10)]
+    held_out: u64,
+    /// Mixture components.
+    #[arg(long, default_value_t = 15)]
+    components: usize,
+    /// Added to every covariance diagonal, in standardised units.
+    #[arg(long, default_value_t = 1e-3)]
+    reg_covar: f64,
+    /// Seed of the first demonstration (the others follow).
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Output folder.
+    #[arg(long, default_value = "out")]
+    out: PathBuf,
+}
+
+/// Runs demonstrations `seeds` on both cores.
+fn demonstrations(seeds: std::ops::Range<u64>) -> Vec<(u64, Demonstration)> {
+    let (expert, variability, rig) = (Expert::default(), Variability::default(), Rig::default());
+    let seeds: Vec<u64> = seeds.collect();
+    let mut out: Vec<(u64, Demonstration)> = std::thread::scope(|s| {
+        let handles: Vec<_> = seeds
+            .chunks(seeds.len().div_ceil(2).max(1))
+            .map(|chunk| {
+                s.spawn(move || {
+                    chunk
+                        .iter()
+                        .filter_map(|&seed| {
+                            demonstrate(&expert, &variability, &rig, 20e-3, 8.0, seed)
+                                .ok()
+                                .map(|d| (seed, d))
+                        })
+                        .collect::<Vec<_>>()
+                })
+            })
+            .collect();
+        handles
+            .into_iter()
+            .flat_map(|h| h.join().unwrap_or_default())
+            .collect()
+    });
+    out.sort_by_key(|(seed, _)| *seed);
+    out
+}
+
+fn main() -> ExitCode {
+    match run(Args::parse()) {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("teach: {e}");
+            ExitCode::from(2)
+        }
+    }
+}
+
+fn run(args: Args) -> Result<ExitCode, Box<dyn std::error::Error>> {
+    let rig = Rig::default();
+    let length = hand_config().geometry.peg_length;
+    let processing = Processing {
+        sensor_to_tip: Transform::<Sensor, Tip>::along_z(-length as f32),
+        marker_to_tip: rig.marker_to_tip(),
+        rate_hz: 1000.0,
+        smoothing: 15,
+        velocity: VelocityOptions::default(),
+        contact: ContactRule::default(),
+    };
+    let start = std::time::Instant::now();
+    let taught = demonstrations(args.seed..args.seed + args.demos);
+    let reached = taught.iter().filter(|(_, d)| d.reached).count();
+    let mean_time =
+        taught.iter().map(|(_, d)| d.duration).sum::<f64>() / taught.len().max(1) as f64;
+    println!(
+        "{} simulated demonstrations ({reached} reached 20 mm; mean {mean_time:.2} s), {:.1} s of wall time",
+        taught.len(),
+        start.elapsed().as_secs_f64()
+    );
+    // Only successful demonstrations teach (a person who jammed would redo the trial).
+    let mut processed = Vec::new();
+    for (seed, d) in taught.iter().filter(|(_, d)| d.reached) {
+        match process(&d.raw, &processing) {
+            Ok(samples) => processed.push(samples),
+            Err(e) => println!("  demonstration {seed} skipped: {e}"),
+        }
+    }
+    let aligned = align_demonstrations(&processed, 0.1)?;
+    println!(
+        "aligned onto demonstration {} ({} samples each, {} in all)",
+        aligned.reference,
+        processed.get(aligned.reference).map_or(0, Vec::len),
+        aligned.samples.len()
+    );
+    // Regularise a little more than scikit-learn's 1e-6 (in standardised units): the
+    // contact phases hold long stretches of near-constant force, where a component
+    // would otherwise collapse onto a line.
+    let mut options = FitOptions {
+        components: args.components,
+        seed: args.seed,
+        ..FitOptions::default()
+    };
+    options.em.reg_covar = args.reg_covar;
+    let fit = gmm::fit(&aligned.samples, &options)?;
+    println!(
+        "fitted K = {}: mean log-likelihood {:.3}, converged {}",
+        fit.mixture.len(),
+        fit.mean_log_likelihood,
+        fit.converged
+    );
+
+    std::fs::create_dir_all(&args.out)?;
+    let settings = StabilitySettings::default();
+    let feed = FeedLaw::default();
+    let provenance = format!(
+        "learned from {} simulated demonstrations (seeds {}..), K = {}",
+        processed.len(),
+        args.seed,
+        args.components
+    );
+    let plain = ModelFile::new(provenance.clone(), fit.mixture.clone());
+    let plain_path = args.out.join("model-unstructured.json");
+    plain.save(&plain_path)?;
+    let (plain_report, _) = report::stability(&plain.compile(&plain_path)?, &feed, &settings);
+    println!(
+        "unstructured fit: Theorem 1 {} ({})",
+        if plain_report.holds() {
+            "holds"
+        } else {
+            "NOT shown"
+        },
+        plain_path.display()
+    );
+    let structured = theorem1_structure(&fit.mixture).map_err(|e: FitError| e.to_string())?;
+    let model = ModelFile::new(
+        format!("{provenance}, projected onto Theorem 1's structure"),
+        structured,
+    );
+    let path = args.out.join("model.json");
+    model.save(&path)?;
+    let gmr = model.compile(&path)?;
+    let (stability, text) = report::stability(&gmr, &feed, &settings);
+    println!(
+        "\nmodel {} (projected onto Theorem 1's structure):",
+        path.display()
+    );
+    print!("{text}");
+
+    // Held-out demonstrations: the demonstrated corrective velocity against the model's.
+    let held = demonstrations(args.seed + args.demos..args.seed + args.demos + args.held_out);
+    let mut errors = Vec::new();
+    for (_, d) in held.iter().filter(|(_, d)| d.reached) {
+        let Ok(samples) = process(&d.raw, &processing) else {
+            continue;
+        };
+        errors.extend(
+            samples
+                .iter()
+                .filter_map(|s: &Sample| prediction_error(&gmr, s))
+                .flatten(),
+        );
+    }
+    let n = errors.len().max(1) as f64;
+    let mean = errors.iter().sum::<f64>() / n;
+    let std = (errors.iter().map(|e| (e - mean).powi(2)).sum::<f64>() / n).sqrt();
+    let mean_abs = errors.iter().map(|e| e.abs()).sum::<f64>() / n;
+    println!(
+        "\nheld-out prediction error of v_x, v_y over {} demonstrations ({} values): mean {mean:.3} mm/s, std {std:.3} mm/s, mean |error| {mean_abs:.3} mm/s (the paper: 0.213 ± 2.2 mm/s)",
+        held.len(),
+        errors.len()
+    );
+    Ok(if stability.holds() {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::from(3)
+    })
+}
+
+/// Predicted minus demonstrated `[v_x, v_y]` for one sample, mm/s.
+fn prediction_error(gmr: &shared::gmr::CellGmr, sample: &Sample) -> Option<[f64; 2]> {
+    let w = Wrench::<Tip>::from_array(std::array::from_fn(|i| sample[i] as f32));
+    let v = gmr.evaluate(&w).ok()?;
+    Some([
+        (f64::from(v[0]) - sample[6]) * 1e3,
+        (f64::from(v[1]) - sample[7]) * 1e3,
+    ])
+}

@@ -38,6 +38,22 @@ fn client_of(robot: SocketAddr, cfg: &Config) -> Client {
     .expect("client")
 }
 
+/// Streams `mv` a point per cycle, last-data on the final one, until the robot has executed
+/// it; returns the number of commands.
+fn stream_move(c: &mut Client, mv: &LinearMove) -> u32 {
+    let cycles = (mv.duration() / DT).ceil() as u32;
+    for k in 1..=cycles {
+        c.send(Target::Cartesian(mv.at(k as f64 * DT)), k == cycles)
+            .expect("every command within the limits");
+        c.next_status().expect("status");
+    }
+    while c.state() == State::Finishing {
+        c.next_status().expect("status while finishing");
+    }
+    assert_eq!(c.state(), State::Finished);
+    cycles
+}
+
 #[test]
 fn jerk_limited_cartesian_move_reaches_its_target() {
     let cfg = Config::default();
@@ -63,16 +79,7 @@ fn jerk_limited_cartesian_move_reaches_its_target() {
         jerk: 40.0,
     };
     let mv = LinearMove::new(home, target, linear, angular);
-    let cycles = (mv.duration() / DT).ceil() as u32;
-    for k in 1..=cycles {
-        c.send(Target::Cartesian(mv.at(k as f64 * DT)), k == cycles)
-            .expect("every command within the limits");
-        c.next_status().expect("status");
-    }
-    while c.state() == State::Finishing {
-        c.next_status().expect("status while finishing");
-    }
-    assert_eq!(c.state(), State::Finished);
+    let cycles = stream_move(&mut c, &mv);
     let robot = server.robot();
     assert_eq!(robot.phase(), Phase::Finished);
     let reached = robot.flange();
@@ -102,15 +109,7 @@ fn lock_step_run() -> Vec<Recorded> {
         jerk: 10.0,
     };
     let mv = LinearMove::new(home, Translation3::new(0.0, 0.04, 0.02) * home, b, b);
-    let n = (mv.duration() / DT).ceil() as u32;
-    for k in 1..=n {
-        c.send(Target::Cartesian(mv.at(k as f64 * DT)), k == n)
-            .expect("send");
-        c.next_status().expect("status");
-    }
-    while c.state() == State::Finishing {
-        c.next_status().expect("status");
-    }
+    stream_move(&mut c, &mv);
     let _ = c.stop();
     server.shutdown().expect("shutdown");
     cycles.lock().expect("lock").clone()

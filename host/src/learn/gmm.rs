@@ -46,8 +46,8 @@ const LOG_NEGLIGIBLE: f64 = -69.0;
 /// Fewest samples a component must carry: a full D×D covariance from fewer is
 /// singular, i.e. shaped by `reg_covar` alone.
 pub const MIN_COMPONENT_MASS: f64 = (D + 1) as f64;
-/// A component's smallest variance (standardised units, unregularised) at or below
-/// which it has collapsed onto a point or a plane.
+/// A variance (standardised units, unregularised) at or below which a component has
+/// no width in that direction.
 const MIN_VARIANCE: f64 = 1e-10;
 /// Below this many samples per thread, threads cost more than they save.
 const MIN_CHUNK: usize = 2048;
@@ -88,8 +88,8 @@ pub enum FitError {
     #[error("at least one component is needed")]
     NoComponents,
     /// A component collapsed: it carries fewer than `D + 1` samples, or its covariance
-    /// has no width (below 1e-10 in standardised units) in some direction: it sits on
-    /// a subspace, e.g. on duplicated points.
+    /// has no width (below 1e-10 in standardised units) in most directions: it sits
+    /// on (nearly) one point, e.g. on duplicated samples.
     #[error(
         "component {component} collapsed at iteration {iteration} (mass {mass:.3} samples, smallest variance {min_variance:.3e}); try fewer components or remove duplicated samples"
     )]
@@ -425,11 +425,14 @@ fn component_from_moments(
             t += 1;
         }
     }
-    let min_variance = cov.symmetric_eigenvalues().min();
-    // Collapsed means onto (nearly) one point or plane: a variance that is zero to
-    // rounding. A merely small one is what regression data look like (the velocity
-    // nearly a function of the wrench) and is what `reg_covar` is for.
-    if min_variance.is_nan() || min_variance <= MIN_VARIANCE {
+    let eigenvalues = cov.symmetric_eigenvalues();
+    let min_variance = eigenvalues.min();
+    // Collapsed means onto (nearly) a point: no width, to rounding, in most directions
+    // (duplicated samples). No width in one or a few directions is what trajectory
+    // data look like locally (the velocity a function of the wrench along a slow
+    // phase), and is what `reg_covar` is for, as in scikit-learn.
+    let flat = eigenvalues.iter().filter(|v| !(**v > MIN_VARIANCE)).count();
+    if min_variance.is_nan() || flat > D / 2 {
         return Err(collapsed(min_variance));
     }
     for j in 0..D {

@@ -37,6 +37,9 @@ struct Args {
     /// Added to every covariance diagonal, in standardised units.
     #[arg(long, default_value_t = 1e-3)]
     reg_covar: f64,
+    /// Fit the DTW-warped demonstrations instead of time-resampled ones (see the source).
+    #[arg(long)]
+    warp: bool,
     /// Seed of the first demonstration (the others follow).
     #[arg(long, default_value_t = 1)]
     seed: u64,
@@ -114,11 +117,31 @@ fn run(args: Args) -> Result<ExitCode, Box<dyn std::error::Error>> {
         }
     }
     let aligned = align_demonstrations(&processed, 0.1)?;
+    let length = processed.get(aligned.reference).map_or(0, Vec::len);
+    // What the fit sees. DTW-warped demonstrations repeat a row wherever a stretch of
+    // the reference matches one moment of a demonstration (a pause in one trial against
+    // a slow slide in another), up to hundreds of times; on these demonstrations such
+    // runs collapse components at K = 15. By default, each demonstration is instead
+    // resampled uniformly in time to the reference's length: the same equal weight per
+    // demonstration, no repeated rows. `--warp` fits the DTW-warped set.
+    let samples = if args.warp {
+        aligned.samples.clone()
+    } else {
+        let mut pooled = Vec::new();
+        for demo in &processed {
+            let times: Vec<f64> = (0..demo.len()).map(|i| i as f64).collect();
+            let at: Vec<f64> = (0..length).map(|i| i as f64 * (demo.len() - 1) as f64 / (length - 1).max(1) as f64).collect();
+            pooled.extend(host::learn::align::resample(&times, demo, &at)?);
+        }
+        pooled
+    };
     println!(
-        "aligned onto demonstration {} ({} samples each, {} in all)",
+        "{} demonstrations, each {} onto {length} samples (DTW reference: demonstration {}; mean DTW cost {:.1}), {} samples in all",
+        processed.len(),
+        if args.warp { "DTW-warped" } else { "resampled in time" },
         aligned.reference,
-        processed.get(aligned.reference).map_or(0, Vec::len),
-        aligned.samples.len()
+        aligned.costs.iter().sum::<f64>() / aligned.costs.len().max(1) as f64,
+        samples.len()
     );
     // Regularise a little more than scikit-learn's 1e-6 (in standardised units): the
     // contact phases hold long stretches of near-constant force, where a component
@@ -129,7 +152,7 @@ fn run(args: Args) -> Result<ExitCode, Box<dyn std::error::Error>> {
         ..FitOptions::default()
     };
     options.em.reg_covar = args.reg_covar;
-    let fit = gmm::fit(&aligned.samples, &options)?;
+    let fit = gmm::fit(&samples, &options)?;
     println!(
         "fitted K = {}: mean log-likelihood {:.3}, converged {}",
         fit.mixture.len(),

@@ -1,11 +1,16 @@
 #!/usr/bin/env bash
 # The HDD firmware's checks (called by tools/test.sh):
+#   tools/firmware-tests.sh lint    cargo fmt --check and clippy -D warnings on the firmware workspace
 #   tools/firmware-tests.sh build   release build for thumbv7em-none-eabihf, then flash and RAM use
 #   tools/firmware-tests.sh qemu    the shared arithmetic on qemu's Cortex-M4F (firmware/qemu-tests)
 set -u
 cd "$(dirname "$0")/../firmware"
 
 case "${1:-}" in
+lint)
+    # -p, not --all: --all would also walk the root workspace through the path dependency.
+    cargo fmt -p hdd-firmware -p qemu-tests -- --check && cargo clippy --workspace -- -D warnings
+    ;;
 build)
     cargo build --release -p hdd-firmware || exit 1
     elf=target/thumbv7em-none-eabihf/release/hdd-firmware
@@ -27,7 +32,7 @@ qemu)
     cd qemu-tests && timeout 300 cargo run --release
     ;;
 *)
-    echo "usage: $0 build|qemu" >&2
+    echo "usage: $0 lint|build|qemu" >&2
     exit 2
     ;;
 esac

@@ -33,6 +33,7 @@ step "tests" cargo test --workspace --no-fail-fast
 
 if rustup target list --installed 2>/dev/null | grep -qx thumbv7em-none-eabihf; then
     step "shared for thumbv7em-none-eabihf (no_std)" cargo build -p shared --release --target thumbv7em-none-eabihf
+    step "firmware fmt and clippy (tools/firmware-tests.sh lint)" ./tools/firmware-tests.sh lint
     step "firmware release build, flash/RAM (tools/firmware-tests.sh build)" ./tools/firmware-tests.sh build
     if command -v qemu-system-arm >/dev/null; then
         step "firmware arithmetic on qemu's Cortex-M4F (tools/firmware-tests.sh qemu)" ./tools/firmware-tests.sh qemu

@@ -3,8 +3,19 @@
 //!
 //! - no `M_z` column in `A^i`: with `ω_z` undriven, any dependence of a driven
 //!   velocity on `M_z` makes `K_P A6^i K_d` indefinite, failing (15);
+//! - no `F_z` column either: the `v_z` row is the feed law's, so a lateral velocity that
+//!   depends on `F_z` couples into it and (15) then depends on the feed's gain;
+//! - a yielding lateral block: the 4×4 `A^i` on `(F_x, F_y, M_x, M_y) → (v_x, v_y, ω_x,
+//!   ω_y)` has its symmetric part's negative eigenvalues clipped to zero (its skew part
+//!   kept). With `F_z` and `M_z` out, `A6^i` is that block ⊕ the feed ⊕ 0, so under the
+//!   design rule `K_P = K_dᵀ` (a congruence) (15) holds exactly when the block's
+//!   symmetric part is ⪰ 0;
 //! - zero preload `b^i = μ_ẋ^i − A^i μ_w^i`, so that `μ̄(w) = Σ h^i b^i = 0` for every
 //!   wrench (14).
+//!
+//! Noisy demonstrations give some components a locally negative slope (measured on the
+//! simulated demonstrations: 7 of 8 components failed (15) before clipping); clipping
+//! is the smallest change (in the symmetric part's spectral norm) that makes them yield.
 //!
 //! EM never produces either exactly (noise correlates every channel a little). The
 //! projection keeps each component's weight, wrench mean and wrench covariance (so the
@@ -20,12 +31,14 @@ use shared::gmr::{JointGaussian, VELOCITY_DIM, WRENCH_DIM};
 use super::gmm::FitError;
 
 /// Index of `M_z` in the wrench.
+#[cfg(test)]
 const MZ: usize = 5;
-/// The wrench channels other than `M_z`.
-const KEPT: usize = WRENCH_DIM - 1;
+/// The wrench channels the lateral admittance keeps: `F_x, F_y, M_x, M_y`.
+const KEPT_CHANNELS: [usize; KEPT] = [0, 1, 3, 4];
+const KEPT: usize = 4;
 
-/// Every component with no `M_z` column in its admittance and zero preload (see the
-/// module docs).
+/// Every component with no `F_z` or `M_z` column in its admittance, a yielding lateral
+/// block and zero preload (see the module docs).
 pub fn theorem1_structure(mixture: &[JointGaussian]) -> Result<Vec<JointGaussian>, FitError> {
     mixture
         .iter()
@@ -39,20 +52,21 @@ pub fn theorem1_structure(mixture: &[JointGaussian]) -> Result<Vec<JointGaussian
             let sigma_v: Matrix4<f64> = cov
                 .fixed_view::<VELOCITY_DIM, VELOCITY_DIM>(WRENCH_DIM, WRENCH_DIM)
                 .into_owned();
-            let kept = |i: usize| if i < MZ { i } else { i + 1 };
+            let kept = |i: usize| KEPT_CHANNELS[i];
             let sigma_kept =
                 SMatrix::<f64, KEPT, KEPT>::from_fn(|r, c| sigma_w[(kept(r), kept(c))]);
             let cross = SMatrix::<f64, VELOCITY_DIM, KEPT>::from_fn(|r, c| sigma_vw[(r, kept(c))]);
             let chol =
                 Cholesky::new(sigma_kept).ok_or(FitError::NotPositiveDefinite { component: k })?;
-            // A' = Σ_ẋw' Σ_w'w'⁻¹ (4×5), by two triangular solves on the transpose.
-            let gain_kept = chol.solve(&cross.transpose()).transpose();
+            // A' = Σ_ẋw' Σ_w'w'⁻¹ (4×4), by two triangular solves on the transpose.
+            let regression = chol.solve(&cross.transpose()).transpose();
+            let gain_kept = yielding(&regression);
             let mut gain = SMatrix::<f64, VELOCITY_DIM, WRENCH_DIM>::zeros();
             for c in 0..KEPT {
                 gain.set_column(kept(c), &gain_kept.column(c));
             }
             // The restricted regression's residual: Σ_ẋ − A' Σ_w'ẋ (positive semidefinite).
-            let residual = sigma_v - gain_kept * cross.transpose();
+            let residual = sigma_v - regression * cross.transpose();
             let residual = (residual + residual.transpose()) * 0.5;
             let mean_w: [f64; WRENCH_DIM] = core::array::from_fn(|j| g.mean[j]);
             let mean_v = gain * Vector6::from(mean_w);
@@ -66,6 +80,16 @@ pub fn theorem1_structure(mixture: &[JointGaussian]) -> Result<Vec<JointGaussian
             ))
         })
         .collect()
+}
+
+/// `A` with the negative eigenvalues of its symmetric part clipped to zero, its skew
+/// part kept.
+fn yielding(a: &SMatrix<f64, VELOCITY_DIM, KEPT>) -> SMatrix<f64, VELOCITY_DIM, KEPT> {
+    let sym = (a + a.transpose()) * 0.5;
+    let skew = (a - a.transpose()) * 0.5;
+    let eigen = sym.symmetric_eigen();
+    let clipped = eigen.eigenvalues.map(|l| l.max(0.0));
+    eigen.eigenvectors * Matrix4::from_diagonal(&clipped) * eigen.eigenvectors.transpose() + skew
 }
 
 #[cfg(test)]
@@ -127,5 +151,38 @@ mod tests {
                 assert!((out[0].covariance[r][c] - g.covariance[r][c]).abs() < 1e-10 * scale);
             }
         }
+    }
+
+    #[test]
+    fn a_pushing_damper_is_made_to_yield_and_passes_theorem_1() {
+        use shared::admittance::FeedLaw;
+        use shared::stability::{LoopGains, check};
+        // Negative slope on F_x → v_x, an F_z coupling: (15) fails before, holds after.
+        let mut a = SMatrix::<f64, 4, 6>::zeros();
+        a[(0, 0)] = -1e-3;
+        a[(1, 1)] = 2e-3;
+        a[(2, 3)] = 0.5;
+        a[(3, 4)] = 0.5;
+        a[(1, 2)] = 1e-3;
+        let mean_w = [0.5, 0.0, 4.0, 0.0, 0.01, 0.0];
+        let cov_w = Matrix6::from_fn(|r, c| if r == c { 1.0 + r as f64 } else { 0.1 }) * 0.1;
+        let mv = a * Vector6::from(mean_w);
+        let g = JointGaussian::from_admittance(
+            1.0,
+            mean_w,
+            &cov_w,
+            &a,
+            [mv[0], mv[1], mv[2], mv[3]],
+            &(Matrix4::identity() * 1e-6),
+        );
+        let kd = Matrix6::from_diagonal(&Vector6::new(1e3, 1e3, 1e3, 1.0, 1.0, 1.0));
+        let gains = LoopGains::design_rule(kd, Matrix6::identity());
+        let before = CellGmr::compile(std::slice::from_ref(&g)).unwrap();
+        assert!(!check(&before, &FeedLaw::default(), &gains, 1e-4).holds());
+        let after = CellGmr::compile(&theorem1_structure(&[g]).unwrap()).unwrap();
+        let report = check(&after, &FeedLaw::default(), &gains, 1e-4);
+        assert!(report.holds(), "{report:?}");
+        let a = after.component(0).unwrap().admittance();
+        assert!(a[(0, 0)] >= -1e-7 && a[(1, 2)].abs() < 1e-7, "{a}");
     }
 }

@@ -20,18 +20,6 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
-    /// The main job in the virtual cell. For now: make a model, store it, reload it,
-    /// and report its stability and what it commands.
-    Demo {
-        /// Output folder.
-        #[arg(long, default_value = "out")]
-        out: PathBuf,
-        /// Seed for everything random.
-        #[arg(long, default_value_t = 1)]
-        seed: u64,
-        #[command(flatten)]
-        stability: StabilityArgs,
-    },
     /// Model files.
     #[command(subcommand)]
     Model(ModelCommand),
@@ -170,20 +158,6 @@ fn main() -> ExitCode {
 
 fn run(cli: Cli) -> Result<ExitCode, Box<dyn std::error::Error>> {
     match cli.command {
-        Command::Demo {
-            out,
-            seed,
-            stability,
-        } => {
-            std::fs::create_dir_all(&out)?;
-            let path = out.join("model.json");
-            let provenance = format!(
-                "synthetic (pegctl model synth --seed {seed}); not learned from demonstrations"
-            );
-            ModelFile::new(provenance, synthetic_mixture(seed)).save(&path)?;
-            println!("wrote {}", path.display());
-            report_model(&path, &stability)
-        }
         Command::Model(ModelCommand::Synth { out, seed }) => {
             let provenance = format!(
                 "synthetic (pegctl model synth --seed {seed}); not learned from demonstrations"

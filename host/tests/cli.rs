@@ -4,9 +4,13 @@ mod common;
 use common::pegctl;
 
 #[test]
-fn demo_writes_a_model_and_reports_it_stable() {
+fn synth_writes_a_model_and_report_shows_it_stable() {
     let dir = std::env::temp_dir().join(format!("pegctl-cli-{}", std::process::id()));
-    let (code, out, err) = pegctl(&["demo", "--out", dir.to_str().unwrap()]);
+    std::fs::create_dir_all(&dir).unwrap();
+    let model = dir.join("model.json");
+    let (code, _, err) = pegctl(&["model", "synth", "--out", model.to_str().unwrap()]);
+    assert_eq!(code, 0, "{err}");
+    let (code, out, err) = pegctl(&["model", "report", model.to_str().unwrap()]);
     assert_eq!(code, 0, "{out}{err}");
     assert!(out.contains("verdict: STABLE"), "{out}");
     assert!(out.contains("15/15 components"), "{out}");

@@ -431,7 +431,10 @@ fn component_from_moments(
     // (duplicated samples). No width in one or a few directions is what trajectory
     // data look like locally (the velocity a function of the wrench along a slow
     // phase), and is what `reg_covar` is for, as in scikit-learn.
-    let flat = eigenvalues.iter().filter(|v| v.is_nan() || **v <= MIN_VARIANCE).count();
+    let flat = eigenvalues
+        .iter()
+        .filter(|v| v.is_nan() || **v <= MIN_VARIANCE)
+        .count();
     if min_variance.is_nan() || flat > D / 2 {
         return Err(collapsed(min_variance));
     }

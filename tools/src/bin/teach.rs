@@ -130,7 +130,9 @@ fn run(args: Args) -> Result<ExitCode, Box<dyn std::error::Error>> {
         let mut pooled = Vec::new();
         for demo in &processed {
             let times: Vec<f64> = (0..demo.len()).map(|i| i as f64).collect();
-            let at: Vec<f64> = (0..length).map(|i| i as f64 * (demo.len() - 1) as f64 / (length - 1).max(1) as f64).collect();
+            let at: Vec<f64> = (0..length)
+                .map(|i| i as f64 * (demo.len() - 1) as f64 / (length - 1).max(1) as f64)
+                .collect();
             pooled.extend(host::learn::align::resample(&times, demo, &at)?);
         }
         pooled
@@ -138,7 +140,11 @@ fn run(args: Args) -> Result<ExitCode, Box<dyn std::error::Error>> {
     println!(
         "{} demonstrations, each {} onto {length} samples (DTW reference: demonstration {}; mean DTW cost {:.1}), {} samples in all",
         processed.len(),
-        if args.warp { "DTW-warped" } else { "resampled in time" },
+        if args.warp {
+            "DTW-warped"
+        } else {
+            "resampled in time"
+        },
         aligned.reference,
         aligned.costs.iter().sum::<f64>() / aligned.costs.len().max(1) as f64,
         samples.len()

@@ -64,20 +64,6 @@ fn signal(n: u64) -> [f64; 6] {
     ]
 }
 
-fn quantisation(config: &Mini45Config, i: usize) -> f64 {
-    let counts = if i < 3 {
-        config.counts_per_force
-    } else {
-        config.counts_per_torque
-    };
-    config.calibration[i]
-        .iter()
-        .map(|m| f64::from(m.abs()))
-        .sum::<f64>()
-        * 0.5
-        / f64::from(counts)
-}
-
 #[test]
 #[ignore = "needs vcan0: run by tools/vcan-tests.sh"]
 fn ten_thousand_samples_at_1khz_over_vcan_none_lost() {
@@ -109,8 +95,8 @@ fn ten_thousand_samples_at_1khz_over_vcan_none_lost() {
             let truth = signal(k);
             for (i, x) in w.to_array().iter().enumerate() {
                 let e = (f64::from(*x) - truth[i]).abs();
-                worst[i] = worst[i].max(e / quantisation(&config, i));
-                if e > quantisation(&config, i) + 1e-6 * truth[i].abs() {
+                worst[i] = worst[i].max(e / config.quantisation(i));
+                if e > config.quantisation(i) + 1e-6 * truth[i].abs() {
                     bad.push((k, i, *x, truth[i]));
                 }
             }

@@ -16,12 +16,14 @@
 use std::collections::VecDeque;
 
 use host::learn::align::{AlignError, ClockMap};
+use host::learn::kinematics::VelocityOptions;
 use host::learn::kinematics::{MarkerBody, Pose};
-use host::learn::pipeline::RawDemonstration;
+use host::learn::pipeline::{Processing, RawDemonstration};
+use host::learn::trim::ContactRule;
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
-use shared::frames::{Tip, Transform};
+use shared::frames::{Sensor, Tip, Transform};
 
 use crate::physics::sim::{Cell, CellConfig, JointParams, ServoParams};
 
@@ -123,6 +125,20 @@ impl Rig {
     }
 }
 
+/// The processing a rig like this one is configured with: its geometry (sensor to
+/// tip, markers to tip), the paper's 1 kHz base, 15-sample smoothing, the defaults
+/// for velocity estimation and contact trimming.
+pub fn processing(rig: &Rig) -> Processing {
+    Processing {
+        sensor_to_tip: Transform::<Sensor, Tip>::along_z(-hand_config().geometry.peg_length as f32),
+        marker_to_tip: rig.marker_to_tip(),
+        rate_hz: 1000.0,
+        smoothing: 15,
+        velocity: VelocityOptions::default(),
+        contact: ContactRule::default(),
+    }
+}
+
 /// The hand: soft where the robot is stiff.
 pub fn hand_config() -> CellConfig {
     CellConfig {
@@ -196,7 +212,7 @@ pub fn demonstrate(
 
     let step = 1e-3;
     let mocap_period = 1.0 / 960.0;
-    let sensor_to_tip = Transform::<shared::frames::Sensor, Tip>::along_z(-length as f32);
+    let sensor_to_tip = Transform::<Sensor, Tip>::along_z(-length as f32);
     let mut felt: VecDeque<[f64; 6]> = VecDeque::new();
     let delay_steps = (delay / step).round() as usize;
     let mut raw = RawDemonstration {

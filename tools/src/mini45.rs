@@ -132,6 +132,24 @@ impl Default for Mini45Config {
     }
 }
 
+impl Mini45Config {
+    /// The largest error in channel `i` (N or N·m) that rounding every gauge to a whole
+    /// count can cause, through row `i` of the calibration: `Σ_j |M_ij| · ½ / counts`.
+    pub fn quantisation(&self, i: usize) -> f64 {
+        let counts = if i < 3 {
+            self.counts_per_force
+        } else {
+            self.counts_per_torque
+        };
+        self.calibration[i]
+            .iter()
+            .map(|m| f64::from(m.abs()))
+            .sum::<f64>()
+            * 0.5
+            / f64::from(counts)
+    }
+}
+
 /// The virtual sensor.
 pub struct VirtualMini45 {
     config: Mini45Config,

@@ -7,6 +7,18 @@ use tools::mini45::{LoopbackBus, Mini45Config, SimClock, VirtualMini45};
 use tools::physics::sim::{CellConfig, JointParams};
 use tools::virtual_fanuc::{Config, Cycle, Phase, VirtualFanuc};
 
+/// A streaming cycle `k` (8 ms each) commanding `flange`.
+fn cycle(k: u32, flange: nalgebra::Isometry3<f64>) -> Cycle {
+    Cycle {
+        seq: k,
+        time: 0.008 * f64::from(k),
+        executed: None,
+        joints: [0.0; 6],
+        flange,
+        phase: Phase::Streaming,
+    }
+}
+
 #[test]
 fn the_peg_follows_the_flange_into_the_hole_and_the_sensor_reads_the_physics() {
     let home = VirtualFanuc::new(Config::default()).flange();
@@ -29,14 +41,7 @@ fn the_peg_follows_the_flange_into_the_hole_and_the_sensor_reads_the_physics() {
         Session::open(LoopbackBus::new(sensor, clock.clone()), clock, 0x20, 1000).expect("session");
     // Let the peg settle on its mount, then bias: the bias takes out its weight.
     for k in 0..20u32 {
-        hook.on_cycle(&Cycle {
-            seq: k,
-            time: 0.008 * f64::from(k),
-            executed: None,
-            joints: [0.0; 6],
-            flange: home,
-            phase: Phase::Streaming,
-        });
+        hook.on_cycle(&cycle(k, home));
     }
     session.take_bias(8).expect("bias at rest");
     let at_bias = hook.load().get();
@@ -51,14 +56,7 @@ fn the_peg_follows_the_flange_into_the_hole_and_the_sensor_reads_the_physics() {
     for k in 0..=480u32 {
         let travel = (0.010 * 0.008 * f64::from(k)).min(32.5e-3);
         let flange = home * Translation3::new(0.0, 0.0, travel);
-        hook.on_cycle(&Cycle {
-            seq: k,
-            time: 0.008 * f64::from(k),
-            executed: None,
-            joints: [0.0; 6],
-            flange,
-            phase: Phase::Streaming,
-        });
+        hook.on_cycle(&cycle(k, flange));
         let physics = hook.load().get();
         let measured = session.read_wrench().expect("sample").to_array();
         // The sensor, biased at rest, reads the physics' load change within quantisation
@@ -107,14 +105,7 @@ fn a_run_is_bit_for_bit_reproducible() {
             let travel = 0.010 * 0.008 * f64::from(k);
             let flange = home
                 * nalgebra::Isometry3::from_parts(Translation3::new(0.4e-3, 0.0, travel), tilt);
-            hook.on_cycle(&Cycle {
-                seq: k,
-                time: 0.008 * f64::from(k),
-                executed: None,
-                joints: [0.0; 6],
-                flange,
-                phase: Phase::Streaming,
-            });
+            hook.on_cycle(&cycle(k, flange));
             trace.extend(hook.load().get().map(f64::to_bits));
         }
         trace

@@ -38,21 +38,6 @@ fn session(
     )
 }
 
-/// One count of quantisation on every gauge, seen through row `i` of the calibration.
-fn quantisation(config: &Mini45Config, i: usize) -> f64 {
-    let counts = if i < 3 {
-        config.counts_per_force
-    } else {
-        config.counts_per_torque
-    };
-    config.calibration[i]
-        .iter()
-        .map(|m| f64::from(m.abs()))
-        .sum::<f64>()
-        * 0.5
-        / f64::from(counts)
-}
-
 #[test]
 fn ten_thousand_samples_at_1khz_match_the_source_within_one_count() {
     let config = Mini45Config::default();
@@ -73,9 +58,9 @@ fn ten_thousand_samples_at_1khz_match_the_source_within_one_count() {
         let truth = signal(t);
         for i in 0..6 {
             let e = (f64::from(w[i]) - truth[i]).abs();
-            worst[i] = worst[i].max(e / quantisation(&config, i));
+            worst[i] = worst[i].max(e / config.quantisation(i));
             assert!(
-                e <= quantisation(&config, i) + 1e-6 * truth[i].abs(),
+                e <= config.quantisation(i) + 1e-6 * truth[i].abs(),
                 "sample {k} channel {i}: {} vs {}",
                 w[i],
                 truth[i]

@@ -103,6 +103,25 @@ pub fn align_demonstrations(
     })
 }
 
+/// Every demonstration resampled uniformly in time to `length` samples (linear
+/// interpolation over its own span) and concatenated: equal weight per demonstration,
+/// as [`align_demonstrations`] gives, without its repeated rows (see `teach`).
+pub fn normalise_in_time(
+    demos: &[Vec<Sample>],
+    length: usize,
+) -> Result<Vec<Sample>, align::AlignError> {
+    let mut pooled = Vec::with_capacity(demos.len() * length);
+    for demo in demos {
+        let times: Vec<f64> = (0..demo.len()).map(|i| i as f64).collect();
+        let last = demo.len().saturating_sub(1) as f64;
+        let at: Vec<f64> = (0..length)
+            .map(|i| i as f64 * last / length.saturating_sub(1).max(1) as f64)
+            .collect();
+        pooled.extend(align::resample(&times, demo, &at)?);
+    }
+    Ok(pooled)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -135,5 +154,21 @@ mod tests {
         }
         assert_eq!(aligned.costs, [0.0, 0.0, 0.0]);
         assert!(align_demonstrations(&[], 0.1).is_err());
+    }
+
+    #[test]
+    fn time_normalisation_resamples_each_demonstration_to_the_length() {
+        // A linear ramp of 10 samples and one of 30 over the same values: both resample
+        // to the same 20 values (interpolation is exact on linear signals).
+        let ramp =
+            |n: usize| -> Vec<Sample> { (0..n).map(|i| [i as f64 / (n - 1) as f64; D]).collect() };
+        let pooled = normalise_in_time(&[ramp(10), ramp(30)], 20).unwrap();
+        assert_eq!(pooled.len(), 40);
+        for i in 0..20 {
+            let want = i as f64 / 19.0;
+            assert!(
+                (pooled[i][0] - want).abs() < 1e-12 && (pooled[20 + i][0] - want).abs() < 1e-12
+            );
+        }
     }
 }

@@ -9,16 +9,14 @@ use std::process::ExitCode;
 
 use clap::Parser;
 use host::learn::gmm::{self, FitOptions, Sample};
-use host::learn::kinematics::VelocityOptions;
-use host::learn::pipeline::{Processing, process};
+use host::learn::pipeline::process;
 use host::learn::structure::theorem1_structure;
-use host::learn::trim::ContactRule;
-use host::learn::{align_demonstrations, gmm::FitError};
+use host::learn::{align_demonstrations, gmm::FitError, normalise_in_time};
 use host::model::ModelFile;
 use host::report::{self, StabilitySettings};
 use shared::admittance::FeedLaw;
-use shared::frames::{Sensor, Tip, Transform, Wrench};
-use tools::demonstrator::{Demonstration, Expert, Rig, Variability, demonstrate, hand_config};
+use shared::frames::{Tip, Wrench};
+use tools::demonstrator::{Demonstration, Expert, Rig, Variability, demonstrate, processing};
 
 #[derive(Parser)]
 #[command(
@@ -89,15 +87,7 @@ fn main() -> ExitCode {
 
 fn run(args: Args) -> Result<ExitCode, Box<dyn std::error::Error>> {
     let rig = Rig::default();
-    let length = hand_config().geometry.peg_length;
-    let processing = Processing {
-        sensor_to_tip: Transform::<Sensor, Tip>::along_z(-length as f32),
-        marker_to_tip: rig.marker_to_tip(),
-        rate_hz: 1000.0,
-        smoothing: 15,
-        velocity: VelocityOptions::default(),
-        contact: ContactRule::default(),
-    };
+    let processing = processing(&rig);
     let start = std::time::Instant::now();
     let taught = demonstrations(args.seed..args.seed + args.demos);
     let reached = taught.iter().filter(|(_, d)| d.reached).count();
@@ -127,15 +117,7 @@ fn run(args: Args) -> Result<ExitCode, Box<dyn std::error::Error>> {
     let samples = if args.warp {
         aligned.samples.clone()
     } else {
-        let mut pooled = Vec::new();
-        for demo in &processed {
-            let times: Vec<f64> = (0..demo.len()).map(|i| i as f64).collect();
-            let at: Vec<f64> = (0..length)
-                .map(|i| i as f64 * (demo.len() - 1) as f64 / (length - 1).max(1) as f64)
-                .collect();
-            pooled.extend(host::learn::align::resample(&times, demo, &at)?);
-        }
-        pooled
+        normalise_in_time(&processed, length)?
     };
     println!(
         "{} demonstrations, each {} onto {length} samples (DTW reference: demonstration {}; mean DTW cost {:.1}), {} samples in all",

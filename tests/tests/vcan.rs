@@ -18,9 +18,10 @@ use shared::ati::{Opcode, Status};
 use tools::mini45::{Fault, FaultPlan, Mini45Config, VirtualMini45, WrenchSource, serve};
 
 const IFACE: &str = "vcan0";
-/// Deadline per answer. Generous: under software emulation a thread wake-up can take
-/// milliseconds; a real Mini45 answers in well under one.
-const TIMEOUT_US: u64 = 20_000;
+/// Deadline per answer. Generous: under software emulation, on a host busy with other
+/// work, a thread wake-up has taken over 20 ms (one of 10,000 polls timed out at that
+/// deadline); a real Mini45 answers in well under one millisecond.
+const TIMEOUT_US: u64 = 250_000;
 
 struct RunningSensor {
     faults: Arc<Mutex<FaultPlan>>,

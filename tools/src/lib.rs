@@ -7,4 +7,5 @@ pub mod demonstrator;
 pub mod hdd;
 pub mod mini45;
 pub mod physics;
+pub mod plot;
 pub mod virtual_fanuc;

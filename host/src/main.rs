@@ -28,6 +28,10 @@ enum Command {
     Learn(host::learn::cli::LearnCommand),
     /// The HDD's sample stream (serial device, pty or file): rate, gaps, CRC errors.
     Hdd(host::hdd::HddArgs),
+    /// Record one trial (HDD stream + motion-capture poses) into a demonstration log.
+    Record(host::record::RecordArgs),
+    /// A demonstration log to CSV files and/or MCAP (Foxglove).
+    Export(host::record::ExportArgs),
     /// The Mini45 on a SocketCAN interface (`can0` at the cell, `vcan0` in tests).
     Sensor {
         #[command(flatten)]
@@ -169,6 +173,8 @@ fn run(cli: Cli) -> Result<ExitCode, Box<dyn std::error::Error>> {
         Command::Model(ModelCommand::Report { path, stability }) => report_model(&path, &stability),
         Command::Learn(cmd) => host::learn::cli::run(cmd),
         Command::Hdd(args) => host::hdd::run(args),
+        Command::Record(args) => host::record::run_record(args),
+        Command::Export(args) => host::record::run_export(args),
         Command::Sensor { bus, command } => sensor(&bus, command),
     }
 }

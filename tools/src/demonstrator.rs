@@ -14,12 +14,14 @@
 //! feeds down slower as the axial resistance grows, and trembles.
 
 use std::collections::VecDeque;
+use std::path::Path;
 
 use host::learn::align::{AlignError, ClockMap};
 use host::learn::kinematics::VelocityOptions;
 use host::learn::kinematics::{MarkerBody, Pose};
 use host::learn::pipeline::{Processing, RawDemonstration};
 use host::learn::trim::ContactRule;
+use host::record::{Durability, Header, LogError, LogWriter, Placement, Record};
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
@@ -162,6 +164,9 @@ pub fn hand_config() -> CellConfig {
 pub struct Demonstration {
     /// What the rig recorded.
     pub raw: RawDemonstration,
+    /// The sync events' timestamp pairs `(motion capture, sensor)` the clock map was
+    /// fitted from.
+    pub sync: Vec<(f64, f64)>,
     /// The peg reached the target depth.
     pub reached: bool,
     /// Trial length, s.
@@ -305,7 +310,70 @@ pub fn demonstrate(
     raw.clock = ClockMap::fit(&sync)?;
     Ok(Demonstration {
         raw,
+        sync,
         reached,
         duration: t,
     })
+}
+
+/// Writes a demonstration as the rig would have logged it, through the recorder's
+/// writer: each wrench as an HDD sample (consecutive sequence numbers, the sensor
+/// time in whole µs, the wrench in f32, a clean status), each pose with its
+/// motion-capture time and quaternion, the sync pairs; no host receive times.
+pub fn write_log(
+    demonstration: &Demonstration,
+    rig: &Rig,
+    seed: u64,
+    path: &Path,
+) -> Result<(), LogError> {
+    let p = processing(rig);
+    let header = Header::new(
+        format!("demo-{seed}"),
+        Placement::from(&p.sensor_to_tip),
+        Placement::from(&p.marker_to_tip),
+        format!("simulated: demonstrator seed {seed}"),
+    );
+    let mut log = LogWriter::create(path, &header, Durability::Batch)?;
+    for &(mocap_time, sensor_time) in &demonstration.sync {
+        log.append(Record::Sync {
+            mocap_time,
+            sensor_time,
+        })?;
+    }
+    let raw = &demonstration.raw;
+    for (seq, (t, w)) in (0u32..).zip(raw.wrench_times.iter().zip(&raw.wrenches)) {
+        // The rig's sensor clock starts seconds after zero; a negative time would be a
+        // rig model the HDD cannot produce.
+        let time_us = (t * 1e6).round();
+        if !(0.0..u64::MAX as f64).contains(&time_us) {
+            return Err(LogError::Io(std::io::Error::other(format!(
+                "sensor time {t} s is not a board time"
+            ))));
+        }
+        log.append(Record::Sample {
+            host_us: None,
+            sample: shared::link::Sample {
+                seq,
+                time_us: time_us as u64,
+                reading: shared::link::Reading::Wrench(w.map(|x| x as f32)),
+                status: shared::ati::Status::default(),
+            },
+        })?;
+    }
+    for (&mocap_time, pose) in raw.pose_times.iter().zip(&raw.poses) {
+        let q = UnitQuaternion::from_rotation_matrix(&pose.rotation);
+        log.append(Record::Pose {
+            host_us: None,
+            mocap_time,
+            position: pose.position.into(),
+            orientation: [q.w, q.i, q.j, q.k],
+        })?;
+    }
+    log.finish(format!(
+        "simulated: {} samples, {} poses, reached {}, {:.3} s",
+        raw.wrenches.len(),
+        raw.poses.len(),
+        demonstration.reached,
+        demonstration.duration
+    ))
 }

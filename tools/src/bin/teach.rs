@@ -3,20 +3,24 @@
 //! streams go through the learning chain (clock fit, resampling, smoothing, tip
 //! transform, contact trim, DTW alignment); a 15-component mixture is fitted; the model
 //! is written and its stability checked; held-out demonstrations measure the
-//! prediction error the paper reports (0.213 ± 2.2 mm/s).
-use std::path::PathBuf;
+//! prediction error the paper reports (0.213 ± 2.2 mm/s). Every demonstration is
+//! written as a demonstration log (`<out>/demos/demo-<seed>.log`) through the
+//! recorder's writer and learned from as read back, as a real recording would be.
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use clap::Parser;
 use host::learn::gmm::{self, FitOptions, Sample};
-use host::learn::pipeline::process;
+use host::learn::pipeline::{RawDemonstration, process};
 use host::learn::structure::theorem1_structure;
 use host::learn::{align_demonstrations, gmm::FitError, normalise_in_time};
 use host::model::ModelFile;
 use host::report::{self, StabilitySettings};
 use shared::admittance::FeedLaw;
 use shared::frames::{Tip, Wrench};
-use tools::demonstrator::{Demonstration, Expert, Rig, Variability, demonstrate, processing};
+use tools::demonstrator::{
+    Demonstration, Expert, Rig, Variability, demonstrate, processing, write_log,
+};
 
 #[derive(Parser)]
 #[command(
@@ -75,6 +79,31 @@ fn demonstrations(seeds: std::ops::Range<u64>) -> Vec<(u64, Demonstration)> {
     out
 }
 
+/// Writes each demonstration's log into `dir` and reads it back: the raw streams
+/// learning sees are what a recording holds (µs board times, f32 wrenches,
+/// quaternions), with the clock map fitted from the logged sync pairs.
+fn through_logs(
+    demos: &[(u64, Demonstration)],
+    rig: &Rig,
+    dir: &Path,
+) -> Result<Vec<RawDemonstration>, Box<dyn std::error::Error>> {
+    std::fs::create_dir_all(dir)?;
+    let mut raws = Vec::new();
+    for (seed, d) in demos {
+        let path = dir.join(format!("demo-{seed}.log"));
+        if path.exists() {
+            std::fs::remove_file(&path)?; // a simulated log is regenerated, not appended
+        }
+        write_log(d, rig, *seed, &path)?;
+        let log = host::record::read_log(&path)?;
+        if !log.report.is_clean() {
+            return Err(format!("{}: {}", path.display(), log.report.summary()).into());
+        }
+        raws.push(host::record::raw_demonstration(&log)?);
+    }
+    Ok(raws)
+}
+
 fn main() -> ExitCode {
     match run(Args::parse()) {
         Ok(code) => code,
@@ -98,10 +127,16 @@ fn run(args: Args) -> Result<ExitCode, Box<dyn std::error::Error>> {
         taught.len(),
         start.elapsed().as_secs_f64()
     );
+    let demos_dir = args.out.join("demos");
+    let taught_raw = through_logs(&taught, &rig, &demos_dir)?;
     // Only successful demonstrations teach (a person who jammed would redo the trial).
     let mut processed = Vec::new();
-    for (seed, d) in taught.iter().filter(|(_, d)| d.reached) {
-        match process(&d.raw, &processing) {
+    for ((seed, _), raw) in taught
+        .iter()
+        .zip(&taught_raw)
+        .filter(|((_, d), _)| d.reached)
+    {
+        match process(raw, &processing) {
             Ok(samples) => processed.push(samples),
             Err(e) => println!("  demonstration {seed} skipped: {e}"),
         }
@@ -187,9 +222,10 @@ fn run(args: Args) -> Result<ExitCode, Box<dyn std::error::Error>> {
 
     // Held-out demonstrations: the demonstrated corrective velocity against the model's.
     let held = demonstrations(args.seed + args.demos..args.seed + args.demos + args.held_out);
+    let held_raw = through_logs(&held, &rig, &demos_dir)?;
     let mut errors = Vec::new();
-    for (_, d) in held.iter().filter(|(_, d)| d.reached) {
-        let Ok(samples) = process(&d.raw, &processing) else {
+    for (_, raw) in held.iter().zip(&held_raw).filter(|((_, d), _)| d.reached) {
+        let Ok(samples) = process(raw, &processing) else {
             continue;
         };
         errors.extend(

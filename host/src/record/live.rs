@@ -259,10 +259,14 @@ fn open_source(path: &Path) -> io::Result<Box<dyn io::Read + Send>> {
 }
 
 /// Runs `pegctl record`. Exit status 4 when the HDD reader lost or rejected anything,
-/// the device failed, or pose lines were rejected (all of it is in the log).
+/// the device failed, pose lines were rejected (all of it is in the log), or no pose
+/// arrived.
 pub fn run(args: RecordArgs) -> Result<ExitCode, Box<dyn std::error::Error>> {
     if args.poses.as_os_str() == "-" && args.hdd.file.as_deref() == Some(Path::new("-")) {
         return Err("the HDD stream and the poses cannot both be standard input".into());
+    }
+    if args.poses.as_os_str() != "-" && !args.poses.exists() {
+        return Err(format!("{}: no such pose stream", args.poses.display()).into());
     }
     let sync = args.sync.as_deref().map(read_sync).transpose()?;
     std::fs::create_dir_all(&args.dir)?;
@@ -285,10 +289,13 @@ pub fn run(args: RecordArgs) -> Result<ExitCode, Box<dyn std::error::Error>> {
         rejected_lines: 0,
     }));
     let poses_are_finite = args.poses.is_file();
-    let pose_source = open_source(&args.poses)?;
+    // Opened on the pose thread: opening a FIFO waits for its writer.
     let pose_thread = {
-        let shared = Arc::clone(&shared);
-        std::thread::spawn(move || record_poses(pose_source, &shared))
+        let (shared, poses) = (Arc::clone(&shared), args.poses.clone());
+        std::thread::spawn(move || match open_source(&poses) {
+            Ok(source) => record_poses(source, &shared),
+            Err(e) => eprintln!("pegctl record: {}: {e}; no poses recorded", poses.display()),
+        })
     };
 
     let limits = ReadLimits {

@@ -315,10 +315,13 @@ impl ContactModel {
     /// not convex there or its peak has moved out of reach.
     fn follow(&self, edge: &EdgeCircle, angle: f64, pose: &Isometry3<f64>) -> Contact {
         let h = TRACK_STEP;
+        // One sin_cos; the neighbours by the angle-addition formulas.
+        let (s0, c0) = angle.sin_cos();
+        let (sh, ch) = h.sin_cos();
         let (l, c, r) = (
-            self.probe(edge, angle - h, pose),
-            self.probe(edge, angle, pose),
-            self.probe(edge, angle + h, pose),
+            self.probe_at(edge, angle - h, c0 * ch + s0 * sh, s0 * ch - c0 * sh, pose),
+            self.probe_at(edge, angle, c0, s0, pose),
+            self.probe_at(edge, angle + h, c0 * ch - s0 * sh, s0 * ch + c0 * sh, pose),
         );
         let curvature = l.depth - 2.0 * c.depth + r.depth;
         if curvature < 0.0 {

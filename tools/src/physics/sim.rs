@@ -342,7 +342,6 @@ impl Cell {
         // The joint: a spring-damper between the mount and the peg's sensor end,
         // diagonal in the peg frame.
         let j = self.config.joint;
-        let inertia_w = r * self.inertia * r.transpose();
         let arm = self.attachment() - com;
         let (e_p, e_r) = self.joint_error();
         let v_end = self.linear + self.angular.cross(&arm);
@@ -426,10 +425,11 @@ impl Cell {
 
         // Semi-implicit Euler: velocities first, then positions with the new velocities.
         self.linear += force * (dt / m);
-        let gyro = self.angular.cross(&(inertia_w * self.angular));
-        if let Some(inv) = inertia_w.try_inverse() {
-            self.angular += inv * (torque - gyro) * dt;
-        }
+        // Euler's equations in the peg frame, where the inertia is diagonal.
+        let w_local = rt * self.angular;
+        let inertia = self.inertia.diagonal();
+        let torque_local = rt * torque - w_local.cross(&inertia.component_mul(&w_local));
+        self.angular += r * torque_local.component_div(&inertia) * dt;
         let new_com = com + self.linear * dt;
         let new_rot = UnitQuaternion::from_scaled_axis(self.angular * dt) * self.pose.rotation;
         let half = Vector3::new(0.0, 0.0, self.config.geometry.peg_length / 2.0);

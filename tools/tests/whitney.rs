@@ -116,10 +116,8 @@ fn a_peg_dropped_on_a_flat_gains_no_energy() {
     assert!(tip_low < 1e-6, "resting penetration {tip_low:e} m");
 }
 
-/// Lowers the mount at 2 mm/s (quasi-static) from 0.5 mm above the face to 5 mm into the
-/// bore, the peg aligned but `offset` to the side, on a soft lateral mount (2 kN/m, as
-/// an RCC gives) so the chamfer alone must steer it; returns the tip's final depth.
-fn lower_with_offset(offset: f64, friction: f64) -> f64 {
+/// A mount soft laterally (2 kN/m, as an RCC gives) and axially, default in tilt.
+fn soft_mount(friction: f64) -> CellConfig {
     let mut config = CellConfig {
         joint: JointParams {
             lateral: 2_000.0,
@@ -129,16 +127,37 @@ fn lower_with_offset(offset: f64, friction: f64) -> f64 {
         ..CellConfig::default()
     };
     config.contact.friction = friction;
+    config
+}
+
+/// Lowers the tip's commanded height from `start` by `travel` at 2 mm/s (quasi-static),
+/// then holds for 40 cycles; returns the final depth and the largest axial sensor force.
+fn lower(
+    config: CellConfig,
+    mount: impl Fn(f64) -> Isometry3<f64>,
+    start: f64,
+    travel: f64,
+) -> (f64, f64) {
+    let mut cell = Cell::new(config, mount(start));
+    let (cycle, speed) = (0.008, 2e-3);
+    let steps = (travel / speed / cycle) as usize;
+    let mut max_force = 0.0f64;
+    for k in 0..=steps + 40 {
+        cell.command_mount(mount(start - speed * cycle * k.min(steps) as f64));
+        cell.advance(cycle);
+        max_force = max_force.max(cell.sensor_wrench()[2]);
+    }
+    (cell.insertion_depth(), max_force)
+}
+
+/// Lowers the peg, aligned but `offset` to the side, from 0.5 mm above the face to 5 mm
+/// into the bore on the soft mount, so the chamfer alone must steer it; returns the
+/// tip's final depth.
+fn lower_with_offset(offset: f64, friction: f64) -> f64 {
+    let config = soft_mount(friction);
     let length = config.geometry.peg_length;
     let mount = |z_tip: f64| Isometry3::translation(offset, 0.0, z_tip + length);
-    let mut cell = Cell::new(config, mount(0.5e-3));
-    let (cycle, speed) = (0.008, 2e-3);
-    let steps = (5.5e-3 / speed / cycle) as usize;
-    for k in 0..=steps + 40 {
-        cell.command_mount(mount(0.5e-3 - speed * cycle * k.min(steps) as f64));
-        cell.advance(cycle);
-    }
-    cell.insertion_depth()
+    lower(config, mount, 0.5e-3, 5.5e-3).0
 }
 
 #[test]
@@ -189,34 +208,16 @@ fn a_45_degree_chamfer_cannot_steer_a_peg_when_friction_exceeds_one() {
 }
 
 /// Pushes a peg tilted by `theta` (its trailing corner on the bore wall) 12 mm down
-/// from just inside the entrance, on a mount stiff in tilt (300 N·m/rad) and soft
-/// laterally and axially; returns (final depth, largest axial force on the sensor).
+/// from just inside the entrance, on the soft mount (stiff in tilt: 300 N·m/rad);
+/// returns (final depth, largest axial force on the sensor).
 fn push_tilted(theta_deg: f64, friction: f64) -> (f64, f64) {
-    let mut config = CellConfig {
-        joint: JointParams {
-            lateral: 2_000.0,
-            axial: 20_000.0,
-            ..JointParams::default()
-        },
-        ..CellConfig::default()
-    };
-    config.contact.friction = friction;
+    let config = soft_mount(friction);
     let g = config.geometry;
     let theta = theta_deg.to_radians();
     let x_tip = -g.hole_diameter / 2.0 + g.peg_diameter / 2.0 * theta.cos() - 0.02e-3;
     let mount =
         |z_tip: f64| tilted(theta, x_tip, z_tip) * Translation3::new(0.0, 0.0, g.peg_length);
-    let start = -1.2e-3;
-    let mut cell = Cell::new(config, mount(start));
-    let (cycle, speed, travel) = (0.008, 2e-3, 12e-3);
-    let steps = (travel / speed / cycle) as usize;
-    let mut max_force = 0.0f64;
-    for k in 0..=steps + 40 {
-        cell.command_mount(mount(start - speed * cycle * k.min(steps) as f64));
-        cell.advance(cycle);
-        max_force = max_force.max(cell.sensor_wrench()[2]);
-    }
-    (cell.insertion_depth(), max_force)
+    lower(config, mount, -1.2e-3, 12e-3)
 }
 
 #[test]

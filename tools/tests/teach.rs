@@ -35,4 +35,19 @@ fn teach_writes_a_stable_model_and_reports_the_held_out_error() {
             .len(),
         3
     );
+    // Every demonstration it learned from is a demonstration log that reads back clean.
+    let logs: Vec<_> = std::fs::read_dir(dir.join("demos"))
+        .expect("a demos folder")
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .collect();
+    assert_eq!(logs.len(), 10, "{logs:?}");
+    for path in &logs {
+        let log = host::record::read_log(path).expect("a demonstration log");
+        assert!(log.report.is_clean(), "{}", log.report.summary());
+        assert!(
+            log.header
+                .provenance
+                .starts_with("simulated: demonstrator seed")
+        );
+    }
 }

@@ -301,8 +301,12 @@ pub fn run(args: RecordArgs) -> Result<ExitCode, Box<dyn std::error::Error>> {
     let limits = ReadLimits {
         slots: args.hdd.slots,
     };
+    let verbose = args.hdd.verbose;
     let on_message = |m: &Message| {
         let host_us = now_us();
+        if verbose {
+            println!("{m:?}");
+        }
         let record = match *m {
             Message::Sample(sample) => Record::Sample { host_us, sample },
             Message::Gap(gap) => Record::Gap { host_us, gap },

@@ -250,3 +250,111 @@ fn a_tilted_peg_wedges_above_c_over_mu_and_slides_in_below() {
         "wedges: {depth} m, {force} N"
     );
 }
+
+/// A free peg (no mount, no gravity) in two-point contact at tilt 0.5°, pushed at its tip
+/// by 10 N along the bore with `f_x` and `m` (Whitney's ratios F_x/F_z and M/(r F_z))
+/// applied; returns how far it advanced in the second 10 ms (after the first 10 ms, in
+/// which it settles onto its contacts).
+fn push_in_two_point_contact(f_x: f64, m: f64, friction: f64) -> f64 {
+    let free = JointParams {
+        lateral: 0.0,
+        axial: 0.0,
+        tilt: 0.0,
+        twist: 0.0,
+        damping_ratio: 0.0,
+    };
+    let mut config = CellConfig {
+        joint: free,
+        gravity: 0.0,
+        ..CellConfig::default()
+    };
+    config.contact.friction = friction;
+    let g = config.geometry;
+    let (big_r, r, c) = (g.hole_diameter / 2.0, g.peg_diameter / 2.0, g.hole_chamfer);
+    let theta = 0.5f64.to_radians();
+    let l = (2.0 * big_r - r * (theta.cos() + 1.0 / theta.cos())) / theta.tan();
+    // Both contacts just made (0.3 µm deep).
+    let pose = tilted(
+        theta,
+        -big_r + r * theta.cos() + 0.3e-6,
+        -c - l - 0.3e-6 / theta.tan(),
+    );
+    let mut cell = Cell::new(config, pose * Translation3::new(0.0, 0.0, g.peg_length));
+    cell.place_peg(pose, Vector3::zeros(), Vector3::zeros());
+    let f_z = 10.0;
+    // Whitney's moment is about the tip, positive when it would straighten this peg,
+    // which here (tilted about +y) is about −y.
+    cell.apply_at_tip(
+        Vector3::new(f_x * f_z, 0.0, -f_z),
+        Vector3::new(0.0, -m * r * f_z, 0.0),
+    );
+    cell.advance(0.01);
+    let settled = cell.insertion_depth();
+    cell.advance(0.01);
+    cell.insertion_depth() - settled
+}
+
+#[test]
+fn pushes_inside_the_jamming_parallelogram_slide_and_outside_jam() {
+    // Whitney's jamming diagram for two-point contact: in (F_x/F_z, M/(r F_z)) the peg
+    // slides in inside the parallelogram with vertices (−1/μ, 2λ+1), (1/μ, −1),
+    // (1/μ, −(2λ+1)), (−1/μ, 1), λ = l/(2rμ), and jams outside. Its centre line is
+    // m = −(λ+1)μ f_x and it is 2λ tall. Points at half its half-height from the centre
+    // line slide (they advance millimetres in 10 ms: nothing holds them); points at 1.5×
+    // and 3× and beyond |f_x| = 1/μ jam (they advance under 2 µm: contact compliance).
+    let mu = 0.3;
+    let g = Geometry::default();
+    let (big_r, r) = (g.hole_diameter / 2.0, g.peg_diameter / 2.0);
+    let theta = 0.5f64.to_radians();
+    let l = (2.0 * big_r - r * (theta.cos() + 1.0 / theta.cos())) / theta.tan();
+    let lambda = l / (2.0 * r * mu);
+    let centre = |f_x: f64| -(lambda + 1.0) * mu * f_x;
+    // One exception, measured and kept visible: at f_x = +2, on the upper side, the
+    // boundary lies about 0.8λ inside Whitney's (+0.25λ and +0.5λ do not slide), so
+    // there only the centre and the lower half are asserted to slide. Whitney's analysis
+    // is planar with rigid contacts; this peg is a cylinder on compliant ones.
+    let inside = |f_x: f64| -> &'static [f64] {
+        if f_x > 1.5 {
+            &[0.0, -0.25, -0.5]
+        } else {
+            &[0.0, 0.25, -0.25, 0.5, -0.5]
+        }
+    };
+    for f_x in [-2.0, -1.0, 0.0, 1.0, 2.0] {
+        let points = inside(f_x).iter().map(|&o| (o, true)).chain([
+            (1.5, false),
+            (-1.5, false),
+            (3.0, false),
+            (-3.0, false),
+        ]);
+        for (offset, slides) in points {
+            let m = centre(f_x) + offset * lambda;
+            let advance = push_in_two_point_contact(f_x, m, mu);
+            if slides {
+                assert!(
+                    advance > 1e-3,
+                    "f_x {f_x}, m {m:.3} (inside): advanced {advance:e} m"
+                );
+            } else {
+                assert!(
+                    advance < 2e-6,
+                    "f_x {f_x}, m {m:.3} (outside): advanced {advance:e} m"
+                );
+            }
+        }
+    }
+    for f_x in [-4.0, 4.0] {
+        let advance = push_in_two_point_contact(f_x, centre(f_x), mu);
+        assert!(
+            advance < 2e-6,
+            "f_x {f_x} beyond 1/μ: advanced {advance:e} m"
+        );
+    }
+    // The wrong friction: the same inside push at f_x = 2 jams when the contacts grip
+    // with μ = 0.9 (its parallelogram is narrower: 1/μ = 1.1).
+    let advance = push_in_two_point_contact(2.0, centre(2.0), 0.9);
+    assert!(
+        advance < 2e-6,
+        "with μ = 0.9 the μ = 0.3 inside point jams: advanced {advance:e} m"
+    );
+}

@@ -175,6 +175,9 @@ pub struct Cell {
     /// Joint damping coefficients (lateral, axial, tilt, twist), from the damping ratio.
     joint_damping: [f64; 4],
     joint_wrench: (Vector3<f64>, Vector3<f64>),
+    /// An external force and moment applied at the tip (world), for force-controlled
+    /// experiments (Whitney's jamming diagram).
+    applied: (Vector3<f64>, Vector3<f64>),
 }
 
 impl Cell {
@@ -219,6 +222,7 @@ impl Cell {
             tracker: ContactModel::new(config.geometry).tracker(),
             joint_damping,
             joint_wrench: (Vector3::zeros(), Vector3::zeros()),
+            applied: (Vector3::zeros(), Vector3::zeros()),
         }
     }
 
@@ -264,6 +268,12 @@ impl Cell {
         self.angular = angular;
         self.contacts.clear();
         self.tracker = self.model.tracker();
+    }
+
+    /// Applies a constant force and moment (world axes) at the peg tip from now on, as a
+    /// force-controlled push would; zeros remove it.
+    pub fn apply_at_tip(&mut self, force: Vector3<f64>, moment: Vector3<f64>) {
+        self.applied = (force, moment);
     }
 
     /// Commands where the sensor origin should go; the servo takes it up after
@@ -361,8 +371,10 @@ impl Cell {
         );
         self.joint_wrench = (f_joint, t_joint);
 
-        let mut force = f_joint + Vector3::new(0.0, 0.0, -m * self.config.gravity);
-        let mut torque = t_joint + arm.cross(&f_joint);
+        let tip_arm = self.pose.translation.vector - com;
+        let mut force = f_joint + self.applied.0 + Vector3::new(0.0, 0.0, -m * self.config.gravity);
+        let mut torque =
+            t_joint + arm.cross(&f_joint) + tip_arm.cross(&self.applied.0) + self.applied.1;
 
         // Contacts, with friction anchors carried over from the last substep.
         self.scratch.clear();

@@ -228,6 +228,10 @@ fn schema(stream: usize) -> serde_json::Value {
         .iter()
         .map(|p| (p.to_string(), number.clone()))
         .collect();
+    if properties.contains_key("host_us") {
+        // Absent (null) in simulated logs.
+        properties.insert("host_us".into(), json!({"type": ["number", "null"]}));
+    }
     match stream {
         0 => {
             properties.insert("reading".into(), json!({"type": "string"}));

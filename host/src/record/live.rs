@@ -265,6 +265,10 @@ pub fn run(args: RecordArgs) -> Result<ExitCode, Box<dyn std::error::Error>> {
     if args.poses.as_os_str() == "-" && args.hdd.file.as_deref() == Some(Path::new("-")) {
         return Err("the HDD stream and the poses cannot both be standard input".into());
     }
+    // The trial names a file in --dir, nothing else.
+    if args.trial.is_empty() || args.trial.contains(['/', '\\']) || args.trial.starts_with('.') {
+        return Err(format!("trial name {:?}: use a plain file name", args.trial).into());
+    }
     if args.poses.as_os_str() != "-" && !args.poses.exists() {
         return Err(format!("{}: no such pose stream", args.poses.display()).into());
     }

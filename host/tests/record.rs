@@ -358,7 +358,11 @@ fn pose_csv(path: &Path, n: u32, bad_line: bool) {
             text += "0.1,0.2,oops,1,0,0,0\n";
         }
     }
-    std::fs::write(path, text).expect("writes");
+    let mut bytes = text.into_bytes();
+    if bad_line {
+        bytes.extend_from_slice(b"\xff\xfe,1,2\n"); // not UTF-8: kept, rejected
+    }
+    std::fs::write(path, bytes).expect("writes");
 }
 
 fn sync_csv(path: &Path) {
@@ -435,6 +439,9 @@ fn pegctl_record_writes_one_log_per_trial_and_export_writes_csv_and_mcap() {
     let b = read_log(&dir.join("demos/trial-b.log")).expect("reads");
     assert!(b.records.iter().any(
         |r| matches!(r, Record::RejectedPoseLine { line: 13, text, .. } if text.contains("oops"))
+    ));
+    assert!(b.records.iter().any(
+        |r| matches!(r, Record::RejectedPoseLine { line: 53, reason, .. } if reason == "not UTF-8")
     ));
 
     // Export.

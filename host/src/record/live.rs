@@ -178,11 +178,12 @@ fn lock(shared: &Mutex<Shared>) -> std::sync::MutexGuard<'_, Shared> {
         .unwrap_or_else(|poisoned| poisoned.into_inner())
 }
 
-/// Appends every line of a pose stream.
+/// Appends every line of a pose stream; a line that is not UTF-8 or does not parse is
+/// kept as a rejected line.
 fn record_poses(source: Box<dyn io::Read + Send>, shared: &Mutex<Shared>) {
-    let mut lines = BufReader::new(source).lines();
+    let mut lines = BufReader::new(source).split(b'\n');
     let columns = match lines.next() {
-        Some(Ok(header)) => pose_columns(&header),
+        Some(Ok(header)) => pose_columns(&String::from_utf8_lossy(&header)),
         _ => return,
     };
     let columns = match columns {
@@ -193,22 +194,31 @@ fn record_poses(source: Box<dyn io::Read + Send>, shared: &Mutex<Shared>) {
         }
     };
     for (number, line) in (2u64..).zip(lines) {
-        let Ok(line) = line else { break };
+        let line = match line {
+            Ok(line) => line,
+            Err(e) => {
+                eprintln!("pegctl record: pose stream: {e}; no further poses");
+                break;
+            }
+        };
         let host_us = now_us();
-        if line.trim().is_empty() {
+        let parsed = std::str::from_utf8(&line)
+            .map_err(|_| "not UTF-8".to_string())
+            .and_then(|l| parse_pose_line(l, &columns).map_err(|e| e.to_string()));
+        if line.iter().all(u8::is_ascii_whitespace) {
             continue;
         }
-        let record = match parse_pose_line(&line, &columns) {
+        let record = match parsed {
             Ok([t, x, y, z, qw, qx, qy, qz]) => Record::Pose {
                 host_us,
                 mocap_time: t,
                 position: [x, y, z],
                 orientation: [qw, qx, qy, qz],
             },
-            Err(e) => Record::RejectedPoseLine {
+            Err(reason) => Record::RejectedPoseLine {
                 line: number,
-                text: line.clone(),
-                reason: e.to_string(),
+                text: String::from_utf8_lossy(&line).into_owned(),
+                reason,
             },
         };
         lock(shared).append(record);

@@ -128,7 +128,14 @@ fn run(args: Args) -> Result<ExitCode, Box<dyn std::error::Error>> {
         start.elapsed().as_secs_f64()
     );
     let demos_dir = args.out.join("demos");
+    let logs_start = std::time::Instant::now();
     let taught_raw = through_logs(&taught, &rig, &demos_dir)?;
+    println!(
+        "{} demonstration logs written to {} and read back, {:.1} s of wall time",
+        taught_raw.len(),
+        demos_dir.display(),
+        logs_start.elapsed().as_secs_f64()
+    );
     // Only successful demonstrations teach (a person who jammed would redo the trial).
     let mut processed = Vec::new();
     for ((seed, _), raw) in taught

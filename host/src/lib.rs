@@ -4,6 +4,7 @@
 pub mod hdd;
 pub mod learn;
 pub mod model;
+pub mod plot;
 pub mod record;
 pub mod report;
 pub mod sensor;

@@ -17,10 +17,8 @@ use std::collections::VecDeque;
 use std::path::Path;
 
 use host::learn::align::{AlignError, ClockMap};
-use host::learn::kinematics::VelocityOptions;
 use host::learn::kinematics::{MarkerBody, Pose};
 use host::learn::pipeline::{Processing, RawDemonstration};
-use host::learn::trim::ContactRule;
 use host::record::{Durability, Header, LogError, LogWriter, Placement, Record};
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use rand::rngs::StdRng;
@@ -128,17 +126,12 @@ impl Rig {
 }
 
 /// The processing a rig like this one is configured with: its geometry (sensor to
-/// tip, markers to tip), the paper's 1 kHz base, 15-sample smoothing, the defaults
-/// for velocity estimation and contact trimming.
+/// tip, markers to tip) and `Processing::new`'s defaults.
 pub fn processing(rig: &Rig) -> Processing {
-    Processing {
-        sensor_to_tip: Transform::<Sensor, Tip>::along_z(-hand_config().geometry.peg_length as f32),
-        marker_to_tip: rig.marker_to_tip(),
-        rate_hz: 1000.0,
-        smoothing: 15,
-        velocity: VelocityOptions::default(),
-        contact: ContactRule::default(),
-    }
+    Processing::new(
+        Transform::<Sensor, Tip>::along_z(-hand_config().geometry.peg_length as f32),
+        rig.marker_to_tip(),
+    )
 }
 
 /// The hand: soft where the robot is stiff.

@@ -7,5 +7,4 @@ pub mod demonstrator;
 pub mod hdd;
 pub mod mini45;
 pub mod physics;
-pub mod plot;
 pub mod virtual_fanuc;

@@ -50,4 +50,22 @@ fn teach_writes_a_stable_model_and_reports_the_held_out_error() {
                 .starts_with("simulated: demonstrator seed")
         );
     }
+
+    // `pegctl learn eval`'s path (each log processed with the geometry its own header
+    // records) gives exactly the held-out figure teach printed from its rig's settings:
+    // the logs carry the geometry.
+    let gmr = model.compile(&dir.join("model.json")).expect("compiles");
+    let mut errors = host::learn::eval::Errors::default();
+    for seed in [9u64, 10] {
+        let path = dir.join("demos").join(format!("demo-{seed}.log"));
+        if let Ok(samples) = host::record::contact_samples(&path) {
+            errors.add(&gmr, &samples);
+        }
+    }
+    assert!(!errors.values.is_empty());
+    assert!(
+        text.contains(&errors.summary()),
+        "{}\nnot in\n{text}",
+        errors.summary()
+    );
 }

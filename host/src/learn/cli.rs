@@ -78,6 +78,19 @@ pub enum LearnCommand {
         /// The samples (columns as for `fit`).
         samples: PathBuf,
     },
+    /// The model's prediction error on held-out demonstration logs (the paper's
+    /// 0.213 ± 2.2 mm/s figure), through the shared f32 evaluator; `--plot` draws
+    /// demonstrated against predicted lateral velocity of the first log (Fig. 10).
+    Eval {
+        /// The model file.
+        model: PathBuf,
+        /// Demonstration logs (from `pegctl record`, or `teach`'s `out/demos/`).
+        #[arg(required = true)]
+        logs: Vec<PathBuf>,
+        /// Write the Fig. 10-style PNG here.
+        #[arg(long)]
+        plot: Option<PathBuf>,
+    },
     /// Dynamic Time Warping of two sequences with the same columns: prints the cost
     /// (sqrt of the summed squared distances along the path) and the path.
     Dtw {
@@ -117,6 +130,78 @@ fn load_model(path: &Path) -> Result<ModelFile, Box<dyn std::error::Error>> {
     // Only models the cell can run are used here.
     file.compile(path)?;
     Ok(file)
+}
+
+/// `pegctl learn eval`: each log read back, processed with the geometry its header
+/// records, and predicted; one line per log, one for all, and the optional plot.
+fn evaluate(model: &Path, logs: &[PathBuf], plot: Option<&Path>) -> CliResult {
+    let gmr = load_model(model)?.compile(model)?;
+    let mut all = super::eval::Errors::default();
+    let mut first: Option<Vec<gmm::Sample>> = None;
+    for path in logs {
+        let samples = match crate::record::contact_samples(path) {
+            Ok(s) => s,
+            Err(e) => {
+                println!("{}: skipped: {e}", path.display());
+                continue;
+            }
+        };
+        let mut errors = super::eval::Errors::default();
+        errors.add(&gmr, &samples);
+        println!("{}: {}", path.display(), errors.summary());
+        all.values.extend(errors.values);
+        first.get_or_insert(samples);
+    }
+    println!("all: {}", all.summary());
+    if let (Some(path), Some(samples)) = (plot, first) {
+        fig10(&gmr, &samples, path)?;
+        println!("wrote {}", path.display());
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Demonstrated and predicted `v_x`, `v_y` (mm/s) against time in the contact phase.
+fn fig10(gmr: &shared::gmr::CellGmr, samples: &[gmm::Sample], path: &Path) -> Result<(), String> {
+    use crate::plot::{Series, panels};
+    let t = |i: usize| i as f64 * 1e-3;
+    let predicted: Vec<[f64; 2]> = samples
+        .iter()
+        .map(|s| {
+            let w = Wrench::<Tip>::from_array(std::array::from_fn(|i| s[i] as f32));
+            gmr.evaluate(&w).map_or([f64::NAN; 2], |v| {
+                [f64::from(v[0]) * 1e3, f64::from(v[1]) * 1e3]
+            })
+        })
+        .collect();
+    let axis = |k: usize, name: &'static str| {
+        (
+            name,
+            vec![
+                Series {
+                    name: "demonstrated",
+                    points: samples
+                        .iter()
+                        .enumerate()
+                        .map(|(i, s)| (t(i), s[6 + k] * 1e3))
+                        .collect(),
+                },
+                Series {
+                    name: "GMR",
+                    points: predicted
+                        .iter()
+                        .enumerate()
+                        .map(|(i, p)| (t(i), p[k]))
+                        .collect(),
+                },
+            ],
+        )
+    };
+    panels(
+        path,
+        "Demonstrated and GMR-predicted corrective velocity (held out)",
+        "time in contact (s)",
+        &[axis(0, "v_x (mm/s)"), axis(1, "v_y (mm/s)")],
+    )
 }
 
 /// Runs one `pegctl learn` command.
@@ -161,6 +246,7 @@ pub fn run(cmd: LearnCommand) -> CliResult {
             println!("{ll}");
             Ok(ExitCode::SUCCESS)
         }
+        LearnCommand::Eval { model, logs, plot } => evaluate(&model, &logs, plot.as_deref()),
         LearnCommand::Dtw {
             a,
             b,

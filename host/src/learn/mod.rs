@@ -19,6 +19,7 @@ pub mod align;
 pub mod cli;
 pub mod csv;
 pub mod dtw;
+pub mod eval;
 pub mod gmm;
 pub mod kinematics;
 pub mod kmeans;

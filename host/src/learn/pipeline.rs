@@ -42,6 +42,24 @@ pub struct Processing {
     pub contact: ContactRule,
 }
 
+impl Processing {
+    /// The settings for a rig with this geometry: the paper's 1 kHz base, a 15-sample
+    /// (15 ms) moving average, and the default velocity estimation and contact rule.
+    pub fn new(
+        sensor_to_tip: Transform<Sensor, Tip>,
+        marker_to_tip: Transform<MarkerBody, Tip>,
+    ) -> Self {
+        Self {
+            sensor_to_tip,
+            marker_to_tip,
+            rate_hz: 1000.0,
+            smoothing: 15,
+            velocity: VelocityOptions::default(),
+            contact: ContactRule::default(),
+        }
+    }
+}
+
 /// Why a demonstration cannot be processed.
 #[derive(Debug, thiserror::Error)]
 pub enum ProcessError {

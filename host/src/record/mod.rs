@@ -171,3 +171,18 @@ pub enum Record {
         summary: String,
     },
 }
+
+/// A demonstration log read back and processed with the geometry its header records
+/// (and `Processing::new`'s defaults): the joint samples of its contact phase, as the
+/// fit and `pegctl learn eval` use them.
+pub fn contact_samples(
+    path: &std::path::Path,
+) -> Result<Vec<crate::learn::gmm::Sample>, Box<dyn std::error::Error>> {
+    let log = read_log(path)?;
+    let processing = crate::learn::pipeline::Processing::new(
+        log.header.sensor_to_tip.transform(),
+        log.header.marker_to_tip.transform(),
+    );
+    let raw = raw_demonstration(&log)?;
+    Ok(crate::learn::pipeline::process(&raw, &processing)?)
+}

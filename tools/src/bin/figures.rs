@@ -4,10 +4,10 @@
 use std::path::PathBuf;
 
 use clap::Parser;
+use host::plot::{Series, panels};
 use nalgebra::{Isometry3, Translation3, UnitQuaternion};
 use tools::demonstrator::{Expert, Rig, Variability, demonstrate};
 use tools::physics::sim::{Cell, CellConfig};
-use tools::plot::{Series, panels};
 
 #[derive(Parser)]
 #[command(about = "Render the virtual cell's force/torque figures")]

@@ -10,14 +10,14 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use clap::Parser;
-use host::learn::gmm::{self, FitOptions, Sample};
+use host::learn::eval::Errors;
+use host::learn::gmm::{self, FitOptions};
 use host::learn::pipeline::{RawDemonstration, process};
 use host::learn::structure::theorem1_structure;
 use host::learn::{align_demonstrations, gmm::FitError, normalise_in_time};
 use host::model::ModelFile;
 use host::report::{self, StabilitySettings};
 use shared::admittance::FeedLaw;
-use shared::frames::{Tip, Wrench};
 use tools::demonstrator::{
     Demonstration, Expert, Rig, Variability, demonstrate, processing, write_log,
 };
@@ -230,40 +230,20 @@ fn run(args: Args) -> Result<ExitCode, Box<dyn std::error::Error>> {
     // Held-out demonstrations: the demonstrated corrective velocity against the model's.
     let held = demonstrations(args.seed + args.demos..args.seed + args.demos + args.held_out);
     let held_raw = through_logs(&held, &rig, &demos_dir)?;
-    let mut errors = Vec::new();
+    let mut errors = Errors::default();
     for (_, raw) in held.iter().zip(&held_raw).filter(|((_, d), _)| d.reached) {
-        let Ok(samples) = process(raw, &processing) else {
-            continue;
-        };
-        errors.extend(
-            samples
-                .iter()
-                .filter_map(|s: &Sample| prediction_error(&gmr, s))
-                .flatten(),
-        );
+        if let Ok(samples) = process(raw, &processing) {
+            errors.add(&gmr, &samples);
+        }
     }
-    let n = errors.len().max(1) as f64;
-    let mean = errors.iter().sum::<f64>() / n;
-    let std = (errors.iter().map(|e| (e - mean).powi(2)).sum::<f64>() / n).sqrt();
-    let mean_abs = errors.iter().map(|e| e.abs()).sum::<f64>() / n;
     println!(
-        "\nheld-out prediction error of v_x, v_y over {} demonstrations ({} values): mean {mean:.3} mm/s, std {std:.3} mm/s, mean |error| {mean_abs:.3} mm/s (the paper: 0.213 ± 2.2 mm/s)",
-        held.len(),
-        errors.len()
+        "\nheld-out prediction error of v_x, v_y over {} demonstrations: {}",
+        held.iter().filter(|(_, d)| d.reached).count(),
+        errors.summary()
     );
     Ok(if stability.holds() {
         ExitCode::SUCCESS
     } else {
         ExitCode::from(3)
     })
-}
-
-/// Predicted minus demonstrated `[v_x, v_y]` for one sample, mm/s.
-fn prediction_error(gmr: &shared::gmr::CellGmr, sample: &Sample) -> Option<[f64; 2]> {
-    let w = Wrench::<Tip>::from_array(std::array::from_fn(|i| sample[i] as f32));
-    let v = gmr.evaluate(&w).ok()?;
-    Some([
-        (f64::from(v[0]) - sample[6]) * 1e3,
-        (f64::from(v[1]) - sample[7]) * 1e3,
-    ])
 }

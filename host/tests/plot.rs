@@ -1,5 +1,5 @@
 //! Charts are real PNG files of the size asked for, with or without a system font.
-use tools::plot::{Series, panels};
+use host::plot::{Series, panels};
 
 #[test]
 fn panels_write_a_png_of_the_expected_size() {

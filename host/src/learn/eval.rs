@@ -1,0 +1,109 @@
+//! How well a model predicts demonstrations it was not fitted to: the paper's
+//! "average estimation error" (0.213 mm/s, standard deviation 2.2 mm/s), for the lateral
+//! velocity `v_x, v_y`, through the shared f32 evaluator the controller runs.
+
+use shared::frames::{Tip, Wrench};
+use shared::gmr::CellGmr;
+
+use super::gmm::Sample;
+
+/// Prediction errors (predicted − demonstrated) of `v_x`, `v_y`, mm/s.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Errors {
+    /// Every error, both axes pooled.
+    pub values: Vec<f64>,
+}
+
+impl Errors {
+    /// Adds one demonstration's samples (`[w_tip; ẋ_tip]`, SI); samples the evaluator
+    /// refuses (non-finite) are skipped.
+    pub fn add(&mut self, gmr: &CellGmr, samples: &[Sample]) {
+        for s in samples {
+            let w = Wrench::<Tip>::from_array(std::array::from_fn(|i| s[i] as f32));
+            if let Ok(v) = gmr.evaluate(&w) {
+                self.values.push((f64::from(v[0]) - s[6]) * 1e3);
+                self.values.push((f64::from(v[1]) - s[7]) * 1e3);
+            }
+        }
+    }
+
+    /// Mean error, mm/s.
+    pub fn mean(&self) -> f64 {
+        self.values.iter().sum::<f64>() / self.values.len().max(1) as f64
+    }
+
+    /// Standard deviation of the error, mm/s.
+    pub fn std(&self) -> f64 {
+        let m = self.mean();
+        (self.values.iter().map(|e| (e - m).powi(2)).sum::<f64>() / self.values.len().max(1) as f64)
+            .sqrt()
+    }
+
+    /// Mean absolute error, mm/s.
+    pub fn mean_abs(&self) -> f64 {
+        self.values.iter().map(|e| e.abs()).sum::<f64>() / self.values.len().max(1) as f64
+    }
+
+    /// One line for a report, with the paper's figure beside.
+    pub fn summary(&self) -> String {
+        format!(
+            "mean {:.3} mm/s, std {:.3} mm/s, mean |error| {:.3} mm/s over {} values (the paper: 0.213 ± 2.2 mm/s)",
+            self.mean(),
+            self.std(),
+            self.mean_abs(),
+            self.values.len()
+        )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::{Matrix4, Matrix6, SMatrix, Vector6};
+    use shared::gmr::JointGaussian;
+
+    #[test]
+    fn errors_are_the_difference_from_the_damper() {
+        // One damper v_x = 2e-3 F_x: samples whose velocity is off by exactly +1 mm/s
+        // on v_x and −1 mm/s on v_y give errors −1 and +1: mean 0, std 1, |e| 1.
+        let mut a = SMatrix::<f64, 4, 6>::zeros();
+        a[(0, 0)] = 2e-3;
+        let g = JointGaussian::from_admittance(
+            1.0,
+            [0.0; 6],
+            &Matrix6::identity(),
+            &a,
+            [0.0; 4],
+            &(Matrix4::identity() * 1e-8),
+        );
+        let gmr = CellGmr::compile(&[g]).unwrap();
+        let samples: Vec<Sample> = (0..10)
+            .map(|i| {
+                let f = i as f64 * 0.1;
+                let v = a * Vector6::new(f, 0.0, 0.0, 0.0, 0.0, 0.0);
+                [
+                    f,
+                    0.0,
+                    0.0,
+                    0.0,
+                    0.0,
+                    0.0,
+                    v[0] + 1e-3,
+                    v[1] - 1e-3,
+                    0.0,
+                    0.0,
+                ]
+            })
+            .collect();
+        let mut e = Errors::default();
+        e.add(&gmr, &samples);
+        assert_eq!(e.values.len(), 20);
+        assert!(
+            e.mean().abs() < 1e-4
+                && (e.std() - 1.0).abs() < 1e-3
+                && (e.mean_abs() - 1.0).abs() < 1e-3,
+            "{}",
+            e.summary()
+        );
+    }
+}

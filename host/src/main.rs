@@ -100,6 +100,15 @@ enum ModelCommand {
         #[arg(long, default_value_t = 1)]
         seed: u64,
     },
+    /// Compile a model file into the evaluator's own file (`.gmr`: postcard + CRC),
+    /// which loads with no linear algebra.
+    Compile {
+        /// The model file.
+        path: PathBuf,
+        /// The compiled file to write.
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// Verify a model file, check Theorem 1, and show its dampers and probe commands.
     /// Exits with status 3 when Theorem 1 is not shown to hold.
     Report {
@@ -171,6 +180,18 @@ fn run(cli: Cli) -> Result<ExitCode, Box<dyn std::error::Error>> {
             Ok(ExitCode::SUCCESS)
         }
         Command::Model(ModelCommand::Report { path, stability }) => report_model(&path, &stability),
+        Command::Model(ModelCommand::Compile { path, out }) => {
+            let gmr = ModelFile::load(&path)?.compile(&path)?;
+            host::model::CompiledModel::save(&gmr, &out)?;
+            // Read it back: what was written is what loads.
+            let back = host::model::CompiledModel::load(&out)?;
+            println!(
+                "wrote {} (K = {}, verified on reading back)",
+                out.display(),
+                back.len()
+            );
+            Ok(ExitCode::SUCCESS)
+        }
         Command::Learn(cmd) => host::learn::cli::run(cmd),
         Command::Hdd(args) => host::hdd::run(args),
         Command::Record(args) => host::record::run_record(args),

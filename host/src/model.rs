@@ -1,9 +1,15 @@
 //! Model files: a fitted Gaussian mixture over (wrench, corrective velocity), with a
 //! format version and a checksum, written atomically.
 //!
-//! The file is JSON so a person can read it; the checksum is CRC-32C over the
-//! postcard encoding of the mixture (canonical bytes, independent of JSON
-//! formatting), so an edited, truncated or half-written file never loads.
+//! The file is JSON so a person can read it (and a model fitted elsewhere can be
+//! brought in): channel names and units, then the mixture in SI units; the checksum
+//! is CRC-32C over the postcard encoding of channels, units and mixture (canonical
+//! bytes, independent of JSON formatting), so an edited, truncated or half-written
+//! file never loads.
+//!
+//! The compiled form (`.gmr`, [`CompiledModel`]) is what the evaluator loads without
+//! any linear algebra: a magic, a version, the postcard encoding of the compiled
+//! evaluator and its CRC-32C.
 
 use std::path::Path;
 
@@ -16,8 +22,14 @@ use shared::gmr::{CellGmr, CompileError, JointGaussian};
 
 /// The `format` field of every model file.
 pub const FORMAT: &str = "pegctl-gmm";
-/// The version this build writes and reads.
-pub const VERSION: u32 = 1;
+/// The version this build writes and reads (2: channel names and units).
+pub const VERSION: u32 = 2;
+/// The joint channels, in the mixture's order.
+pub const CHANNELS: [&str; 10] = ["Fx", "Fy", "Fz", "Mx", "My", "Mz", "vx", "vy", "wx", "wy"];
+/// Their units.
+pub const UNITS: [&str; 10] = [
+    "N", "N", "N", "N·m", "N·m", "N·m", "m/s", "m/s", "rad/s", "rad/s",
+];
 const CRC32C: Crc<u32> = Crc::<u32>::new(&CRC_32_ISCSI);
 
 /// A model as stored on disk.
@@ -29,9 +41,14 @@ pub struct ModelFile {
     pub version: u32,
     /// Where the model came from (demonstrations, fit settings, or "synthetic").
     pub provenance: String,
+    /// The joint channels, in order: always [`CHANNELS`] (a file in another order is
+    /// refused, not reinterpreted).
+    pub channels: Vec<String>,
+    /// Their units: always [`UNITS`] (the mixture is in SI).
+    pub units: Vec<String>,
     /// The joint mixture over `[F_x F_y F_z M_x M_y M_z v_x v_y ω_x ω_y]`.
     pub mixture: Vec<JointGaussian>,
-    /// CRC-32C of the postcard encoding of `mixture`, as 8 hex digits.
+    /// CRC-32C of the postcard encoding of channels, units and mixture, 8 hex digits.
     pub checksum: String,
 }
 
@@ -78,6 +95,27 @@ pub enum ModelError {
         /// The checksum of what is there.
         expected: String,
     },
+    /// Channels or units other than this build's (a model from another tool with
+    /// another order or unit system).
+    #[error(
+        "{path}: channels {channels:?} in {units:?}; this build reads {CHANNELS:?} in {UNITS:?}"
+    )]
+    Channels {
+        /// The file.
+        path: String,
+        /// Its channel names.
+        channels: Vec<String>,
+        /// Its units.
+        units: Vec<String>,
+    },
+    /// A compiled model file that is not one, or of another version.
+    #[error("{path}: not a compiled model of this version ({reason})")]
+    Compiled {
+        /// The file.
+        path: String,
+        /// Why.
+        reason: &'static str,
+    },
     /// The mixture does not compile into an evaluator.
     #[error("{path}: invalid mixture: {reason:?}")]
     Mixture {
@@ -88,22 +126,34 @@ pub enum ModelError {
     },
 }
 
-fn checksum(mixture: &[JointGaussian]) -> String {
-    // Vec<JointGaussian> always serialises: postcard fails only on a full buffer.
-    let bytes = postcard::to_allocvec(mixture).unwrap_or_default();
+fn checksum(channels: &[String], units: &[String], mixture: &[JointGaussian]) -> String {
+    // These always serialise: postcard fails only on a full buffer.
+    let bytes = postcard::to_allocvec(&(channels, units, mixture)).unwrap_or_default();
     format!("{:08x}", CRC32C.checksum(&bytes))
 }
 
 impl ModelFile {
     /// Wraps a mixture with its format, version and checksum.
     pub fn new(provenance: impl Into<String>, mixture: Vec<JointGaussian>) -> Self {
+        let channels: Vec<String> = CHANNELS.iter().map(|c| c.to_string()).collect();
+        let units: Vec<String> = UNITS.iter().map(|u| u.to_string()).collect();
         Self {
             format: FORMAT.into(),
             version: VERSION,
             provenance: provenance.into(),
-            checksum: checksum(&mixture),
+            checksum: checksum(&channels, &units, &mixture),
+            channels,
+            units,
             mixture,
         }
+    }
+
+    /// Recomputes the checksum over what the file now holds: for a tool that fills the
+    /// fields itself (an import from another fitter); `load` still checks channels,
+    /// units and the mixture.
+    pub fn seal(mut self) -> Self {
+        self.checksum = checksum(&self.channels, &self.units, &self.mixture);
+        self
     }
 
     /// Reads and verifies a model file.
@@ -124,12 +174,19 @@ impl ModelFile {
                 version: file.version,
             });
         }
-        let expected = checksum(&file.mixture);
+        let expected = checksum(&file.channels, &file.units, &file.mixture);
         if expected != file.checksum {
             return Err(ModelError::Checksum {
                 path: name,
                 found: file.checksum,
                 expected,
+            });
+        }
+        if file.channels != CHANNELS || file.units != UNITS {
+            return Err(ModelError::Channels {
+                path: name,
+                channels: file.channels,
+                units: file.units,
             });
         }
         Ok(file)
@@ -159,6 +216,51 @@ impl ModelFile {
             path: path.display().to_string(),
             reason,
         })
+    }
+}
+
+/// The compiled model file: what the evaluator loads directly.
+pub struct CompiledModel;
+
+impl CompiledModel {
+    /// The first bytes of every compiled model file.
+    pub const MAGIC: &'static [u8; 8] = b"PEGGMR\0\x01";
+
+    /// `MAGIC ‖ postcard(evaluator) ‖ CRC-32C(MAGIC ‖ postcard) LE`, written atomically.
+    pub fn save(gmr: &CellGmr, path: &Path) -> Result<(), ModelError> {
+        let io = |source| ModelError::Io {
+            path: path.display().to_string(),
+            source,
+        };
+        let mut bytes = Self::MAGIC.to_vec();
+        bytes.extend(postcard::to_allocvec(gmr).map_err(|e| io(std::io::Error::other(e)))?);
+        let crc = CRC32C.checksum(&bytes);
+        bytes.extend(crc.to_le_bytes());
+        let tmp = path.with_extension("gmr.tmp");
+        std::fs::write(&tmp, &bytes).map_err(io)?;
+        std::fs::rename(&tmp, path).map_err(io)
+    }
+
+    /// Reads and verifies a compiled model file.
+    pub fn load(path: &Path) -> Result<CellGmr, ModelError> {
+        let name = path.display().to_string();
+        let bytes = std::fs::read(path).map_err(|source| ModelError::Io {
+            path: name.clone(),
+            source,
+        })?;
+        let compiled = |reason| ModelError::Compiled {
+            path: name.clone(),
+            reason,
+        };
+        if bytes.len() < Self::MAGIC.len() + 4 || &bytes[..Self::MAGIC.len()] != Self::MAGIC {
+            return Err(compiled("no PEGGMR magic of version 1"));
+        }
+        let (body, crc) = bytes.split_at(bytes.len() - 4);
+        if CRC32C.checksum(body) != u32::from_le_bytes([crc[0], crc[1], crc[2], crc[3]]) {
+            return Err(compiled("checksum mismatch: altered or damaged"));
+        }
+        postcard::from_bytes(&body[Self::MAGIC.len()..])
+            .map_err(|_| compiled("the evaluator does not decode"))
     }
 }
 

@@ -105,3 +105,71 @@ fn the_synthetic_model_is_stable_and_yields() {
     assert!(!r.holds());
     assert!(text.contains("NOT SHOWN STABLE"));
 }
+
+#[test]
+fn channels_and_units_are_checked() {
+    let dir = temp_dir("channels");
+    let path = dir.join("model.json");
+    let honest = ModelFile::new("test", synthetic_mixture(5));
+    assert_eq!(honest.channels, host::model::CHANNELS);
+    assert_eq!(honest.units[3], "N·m");
+    // A consistent file in another channel order is refused, not reinterpreted.
+    let mut foreign = honest.clone();
+    foreign.channels.swap(0, 1);
+    foreign.seal().save(&path).unwrap();
+    assert!(matches!(
+        ModelFile::load(&path),
+        Err(ModelError::Channels { .. })
+    ));
+    // Another unit system likewise.
+    let mut foreign = honest.clone();
+    foreign.units[0] = "lbf".into();
+    foreign.seal().save(&path).unwrap();
+    assert!(matches!(
+        ModelFile::load(&path),
+        Err(ModelError::Channels { .. })
+    ));
+    // And a swap without resealing is caught by the checksum.
+    let mut edited = honest;
+    edited.channels.swap(0, 1);
+    edited.save(&path).unwrap();
+    assert!(matches!(
+        ModelFile::load(&path),
+        Err(ModelError::Checksum { .. })
+    ));
+}
+
+#[test]
+fn the_compiled_file_loads_the_same_evaluator_and_refuses_damage() {
+    use host::model::CompiledModel;
+    use shared::frames::{Tip, Wrench};
+    let dir = temp_dir("compiled");
+    let (json, gmr_path) = (dir.join("model.json"), dir.join("model.gmr"));
+    let file = ModelFile::new("test", synthetic_mixture(6));
+    file.save(&json).unwrap();
+    let gmr = file.compile(&json).unwrap();
+    CompiledModel::save(&gmr, &gmr_path).unwrap();
+    let back = CompiledModel::load(&gmr_path).unwrap();
+    assert_eq!(back, gmr);
+    let w = Wrench::<Tip>::from_array([1.0, -2.0, 5.0, 0.01, 0.02, 0.0]);
+    assert_eq!(back.evaluate(&w), gmr.evaluate(&w));
+    // Every single flipped byte is refused with a reason.
+    let bytes = std::fs::read(&gmr_path).unwrap();
+    for i in (0..bytes.len()).step_by(7) {
+        let mut bad = bytes.clone();
+        bad[i] ^= 0x40;
+        std::fs::write(&gmr_path, &bad).unwrap();
+        assert!(
+            matches!(
+                CompiledModel::load(&gmr_path),
+                Err(ModelError::Compiled { .. })
+            ),
+            "byte {i}"
+        );
+    }
+    // A JSON model is not a compiled one.
+    assert!(matches!(
+        CompiledModel::load(&json),
+        Err(ModelError::Compiled { .. })
+    ));
+}

@@ -68,4 +68,32 @@ fn teach_writes_a_stable_model_and_reports_the_held_out_error() {
         "{}\nnot in\n{text}",
         errors.summary()
     );
+
+    // `pegctl learn fit` on the same logs (its library entry point): a model the cell runs.
+    let taught: Vec<std::path::PathBuf> = (1..=8u64)
+        .map(|seed| dir.join("demos").join(format!("demo-{seed}.log")))
+        .collect();
+    let refit = dir.join("refit.json");
+    let code = host::learn::cli::run(host::learn::cli::LearnCommand::Fit {
+        samples: taught,
+        out: refit.clone(),
+        components: 3,
+        bic: None,
+        seed: 1,
+        restarts: 4,
+        max_iter: 100,
+        tol: 1e-3,
+        reg_covar: 1e-3,
+        threads: 1,
+        theorem1_structure: true,
+    })
+    .expect("fits from logs");
+    assert_eq!(code, std::process::ExitCode::SUCCESS);
+    let refit = host::model::ModelFile::load(&refit).expect("a valid model file");
+    assert_eq!(refit.mixture.len(), 3);
+    assert!(
+        refit.provenance.contains("8 demonstration logs"),
+        "{}",
+        refit.provenance
+    );
 }

@@ -19,11 +19,14 @@ type CliResult = Result<ExitCode, Box<dyn std::error::Error>>;
 pub enum LearnCommand {
     /// Fit a Gaussian mixture to joint samples and write a model file.
     ///
-    /// The CSV has columns Fx,Fy,Fz,Mx,My,Mz,vx,vy,wx,wy (tip wrench in N and N·m,
-    /// corrective velocity in m/s and rad/s).
+    /// Either one CSV with columns Fx,Fy,Fz,Mx,My,Mz,vx,vy,wx,wy (tip wrench in N and
+    /// N·m, corrective velocity in m/s and rad/s), or demonstration logs (`.log`, from
+    /// `pegctl record` or `teach`), each processed with the geometry its header records,
+    /// then given equal weight by time normalisation onto the DTW reference's length.
     Fit {
-        /// The samples.
-        samples: PathBuf,
+        /// One CSV of joint samples, or demonstration logs.
+        #[arg(required = true)]
+        samples: Vec<PathBuf>,
         /// The model file to write.
         #[arg(long)]
         out: PathBuf,
@@ -313,14 +316,39 @@ fn progress_bar() -> (indicatif::ProgressBar, impl FnMut(Progress)) {
     (bar, observe)
 }
 
+/// The fit's samples: one CSV, or demonstration logs processed and pooled.
+fn read_fit_input(paths: &[PathBuf]) -> Result<Vec<gmm::Sample>, Box<dyn std::error::Error>> {
+    let is_log = |p: &PathBuf| p.extension().is_some_and(|e| e == "log");
+    match paths {
+        [csv] if !is_log(csv) => Ok(read_samples(csv)?),
+        _ if paths.iter().all(is_log) => {
+            let mut demos = Vec::new();
+            for path in paths {
+                match crate::record::contact_samples(path) {
+                    Ok(samples) => demos.push(samples),
+                    Err(e) => println!("{}: skipped: {e}", path.display()),
+                }
+            }
+            let aligned = super::align_demonstrations(&demos, 0.1)?;
+            let length = demos[aligned.reference].len();
+            println!(
+                "{} demonstrations, each resampled in time onto {length} samples",
+                demos.len()
+            );
+            Ok(super::normalise_in_time(&demos, length)?)
+        }
+        _ => Err("give one CSV of samples, or demonstration logs (.log) only".into()),
+    }
+}
+
 fn fit(
-    samples: &Path,
+    samples: &[PathBuf],
     out: &Path,
     options: &FitOptions,
     bic: Option<(usize, usize)>,
     theorem1_structure: bool,
 ) -> CliResult {
-    let data = read_samples(samples)?;
+    let data = read_fit_input(samples)?;
     let (bar, mut observe) = progress_bar();
     let fitted = match bic {
         None => gmm::fit_observed(&data, options, &mut observe).map(|f| (f, None)),
@@ -358,7 +386,10 @@ fn fit(
     );
     let provenance = format!(
         "learned: pegctl learn fit {} ({} samples) K={k}{chosen} seed={} restarts={} max_iter={} tol={} reg_covar={}; {iterations} iterations, {}; mean log-likelihood {}",
-        samples.display(),
+        match samples {
+            [one] => one.display().to_string(),
+            many => format!("{} demonstration logs", many.len()),
+        },
         data.len(),
         options.seed,
         options.kmeans_restarts,

@@ -79,6 +79,7 @@ fn teach_writes_a_stable_model_and_reports_the_held_out_error() {
         out: refit.clone(),
         components: 3,
         bic: None,
+        init: None,
         seed: 1,
         restarts: 4,
         max_iter: 100,

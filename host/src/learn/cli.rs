@@ -34,8 +34,11 @@ pub enum LearnCommand {
         #[arg(long, default_value_t = 15, value_parser = clap::value_parser!(u16).range(1..=CELL_CAPACITY as i64))]
         components: u16,
         /// Choose K by BIC over MIN..MAX (inclusive) instead of --components.
-        #[arg(long, value_name = "MIN..MAX", value_parser = parse_k_range)]
+        #[arg(long, value_name = "MIN..MAX", value_parser = parse_k_range, conflicts_with = "init")]
         bic: Option<(usize, usize)>,
+        /// Start EM from this model file's mixture instead of K-means++ (K is its).
+        #[arg(long)]
+        init: Option<PathBuf>,
         /// Seed of the K-means++ initialisation.
         #[arg(long, default_value_t = FitOptions::default().seed)]
         seed: u64,
@@ -215,6 +218,7 @@ pub fn run(cmd: LearnCommand) -> CliResult {
             out,
             components,
             bic,
+            init,
             seed,
             restarts,
             max_iter,
@@ -234,7 +238,14 @@ pub fn run(cmd: LearnCommand) -> CliResult {
                     threads: threads.max(1),
                 },
             };
-            fit(&samples, &out, &options, bic, theorem1_structure)
+            fit(
+                &samples,
+                &out,
+                &options,
+                bic,
+                init.as_deref(),
+                theorem1_structure,
+            )
         }
         LearnCommand::Predict {
             model,
@@ -346,13 +357,16 @@ fn fit(
     out: &Path,
     options: &FitOptions,
     bic: Option<(usize, usize)>,
+    init: Option<&Path>,
     theorem1_structure: bool,
 ) -> CliResult {
     let data = read_fit_input(samples)?;
+    let start = init.map(load_model).transpose()?;
     let (bar, mut observe) = progress_bar();
-    let fitted = match bic {
-        None => gmm::fit_observed(&data, options, &mut observe).map(|f| (f, None)),
-        Some((lo, hi)) => gmm::choose_components(&data, lo..=hi, options, &mut observe)
+    let fitted = match (bic, &start) {
+        (_, Some(model)) => gmm::fit_from(&data, &model.mixture, &options.em).map(|f| (f, None)),
+        (None, None) => gmm::fit_observed(&data, options, &mut observe).map(|f| (f, None)),
+        (Some((lo, hi)), None) => gmm::choose_components(&data, lo..=hi, options, &mut observe)
             .map(|c| (c.best, Some(((lo, hi), c.scores)))),
     };
     bar.finish_and_clear();

@@ -655,6 +655,21 @@ impl Standardiser {
             .collect()
     }
 
+    /// A mixture in the original units, in standard units: the inverse of
+    /// [`Standardiser::restore`].
+    pub fn standardise(&self, mixture: &[JointGaussian]) -> Vec<JointGaussian> {
+        mixture
+            .iter()
+            .map(|g| JointGaussian {
+                weight: g.weight,
+                mean: core::array::from_fn(|j| (g.mean[j] - self.mean[j]) / self.scale[j]),
+                covariance: core::array::from_fn(|r| {
+                    core::array::from_fn(|c| g.covariance[r][c] / (self.scale[r] * self.scale[c]))
+                }),
+            })
+            .collect()
+    }
+
     /// What standardising adds to a log-density: `Σ ln scale`.
     pub fn log_jacobian(&self) -> f64 {
         self.scale.iter().map(|s| s.ln()).sum()
@@ -696,17 +711,7 @@ pub fn fit_observed(
         let run = mixture_from_labels(&z, &labels, k, options.em.reg_covar)
             .and_then(|init| em_observed(&z, init, &options.em, observe));
         match run {
-            Ok(result) => {
-                let jac = standard.log_jacobian();
-                let final_ll = mean_log_likelihood(&result.mixture, &z, options.em.threads)?;
-                return Ok(Fit {
-                    mixture: standard.restore(&result.mixture),
-                    mean_log_likelihood: final_ll - jac,
-                    history: result.history.iter().map(|l| l - jac).collect(),
-                    converged: result.converged,
-                    start,
-                });
-            }
+            Ok(result) => return finish(&standard, &z, result, start, options.em.threads),
             Err(e @ (FitError::Collapsed { .. } | FitError::NotPositiveDefinite { .. })) => {
                 last_error = e;
             }
@@ -714,6 +719,40 @@ pub fn fit_observed(
         }
     }
     Err(last_error)
+}
+
+/// A fit's result back in SI units, with its log-likelihoods.
+fn finish(
+    standard: &Standardiser,
+    z: &[Sample],
+    result: EmResult,
+    start: usize,
+    threads: usize,
+) -> Result<Fit, FitError> {
+    let jac = standard.log_jacobian();
+    let final_ll = mean_log_likelihood(&result.mixture, z, threads)?;
+    Ok(Fit {
+        mixture: standard.restore(&result.mixture),
+        mean_log_likelihood: final_ll - jac,
+        history: result.history.iter().map(|l| l - jac).collect(),
+        converged: result.converged,
+        start,
+    })
+}
+
+/// EM from given initial parameters (SI, e.g. a model fitted elsewhere or earlier)
+/// instead of K-means++: the data and the start are standardised alike, so the same
+/// `reg_covar` means the same as in [`fit`].
+pub fn fit_from(
+    data: &[Sample],
+    init: &[JointGaussian],
+    options: &EmOptions,
+) -> Result<Fit, FitError> {
+    check_finite(data)?;
+    let standard = Standardiser::measure(data)?;
+    let z = standard.apply(data);
+    let result = em(&z, standard.standardise(init), options)?;
+    finish(&standard, &z, result, 0, options.threads)
 }
 
 /// The documented repair for K-means++'s taste for outliers: a cluster with too few
@@ -1128,6 +1167,56 @@ mod tests {
         let data = sample_mixture(&truth(&mut rng), 1500, &mut rng).unwrap();
         let choice = choose_components(&data, 1..=4, &options(1), &mut |_| {}).unwrap();
         assert_eq!(choice.best.mixture.len(), 3, "{:?}", choice.scores);
+    }
+
+    #[test]
+    fn em_from_given_parameters_starts_there_and_only_improves() {
+        // Standardising a mixture and restoring it is the identity; EM with no
+        // iteration returns the start; with iterations the likelihood only grows.
+        let mut rng = StdRng::seed_from_u64(8);
+        let data: Vec<Sample> = (0..400)
+            .map(|i| {
+                core::array::from_fn(|j| {
+                    rng.random_range(-1.0..1.0)
+                        + if i % 2 == 0 { 3.0 } else { -3.0 } * (j as f64 + 1.0) * 0.1
+                })
+            })
+            .collect();
+        let fitted = fit(
+            &data,
+            &FitOptions {
+                components: 2,
+                ..FitOptions::default()
+            },
+        )
+        .unwrap();
+        let standard = Standardiser::measure(&data).unwrap();
+        let round = standard.restore(&standard.standardise(&fitted.mixture));
+        for (a, b) in round.iter().zip(&fitted.mixture) {
+            for j in 0..D {
+                assert!((a.mean[j] - b.mean[j]).abs() < 1e-12 * (1.0 + b.mean[j].abs()));
+            }
+        }
+        // Start from a perturbed copy: EM climbs from its likelihood.
+        let mut start = fitted.mixture.clone();
+        start[0].mean[0] += 0.5;
+        let none = fit_from(
+            &data,
+            &start,
+            &EmOptions {
+                max_iter: 0,
+                ..EmOptions::default()
+            },
+        )
+        .unwrap();
+        let some = fit_from(&data, &start, &EmOptions::default()).unwrap();
+        assert!(some.mean_log_likelihood >= none.mean_log_likelihood - 1e-12);
+        assert!(
+            (some.mean_log_likelihood - fitted.mean_log_likelihood).abs() < 1e-3,
+            "{} vs {}",
+            some.mean_log_likelihood,
+            fitted.mean_log_likelihood
+        );
     }
 
     #[test]

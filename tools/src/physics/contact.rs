@@ -34,6 +34,8 @@ const TRACK_STEP: f64 = 0.005;
 pub struct Tracker {
     next_scan: Vec<f64>,
     tracked: Vec<Vec<f64>>,
+    /// Scratch for the re-found contacts (kept to avoid an allocation per substep).
+    found: Vec<Contact>,
 }
 
 /// Which edge is in contact.
@@ -209,6 +211,7 @@ impl ContactModel {
         Tracker {
             next_scan: vec![f64::NEG_INFINITY; self.edges.len()],
             tracked: vec![Vec::new(); self.edges.len()],
+            found: Vec::new(),
         }
     }
 
@@ -233,7 +236,8 @@ impl ContactModel {
                     ((gap - MARGIN) / speed_bound.max(1e-6)).clamp(0.0, MAX_SCAN_INTERVAL);
                 tracker.next_scan[k] = time + interval;
             } else {
-                let mut found = Vec::new();
+                let found = &mut tracker.found;
+                found.clear();
                 let mut lost = false;
                 for &angle in &tracker.tracked[k] {
                     let c = self.follow(edge, angle, pose);
@@ -243,7 +247,7 @@ impl ContactModel {
                         lost = true
                     }
                 }
-                merge_runs(&mut found, std::f64::consts::TAU / SAMPLES as f64, out);
+                merge_runs(found, std::f64::consts::TAU / SAMPLES as f64, out);
                 if lost {
                     tracker.next_scan[k] = time; // the contact set changed: look again
                 }

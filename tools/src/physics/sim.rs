@@ -171,6 +171,10 @@ pub struct Cell {
     servo: Servo,
     contacts: Vec<ActiveContact>,
     scratch: Vec<Contact>,
+    /// The contacts of the substep before, and which of them a contact has claimed
+    /// (buffers kept between substeps).
+    previous: Vec<ActiveContact>,
+    claimed: Vec<bool>,
     tracker: Tracker,
     /// Joint damping coefficients (lateral, axial, tilt, twist), from the damping ratio.
     joint_damping: [f64; 4],
@@ -219,6 +223,8 @@ impl Cell {
             },
             contacts: Vec::new(),
             scratch: Vec::new(),
+            previous: Vec::new(),
+            claimed: Vec::new(),
             tracker: ContactModel::new(config.geometry).tracker(),
             joint_damping,
             joint_wrench: (Vector3::zeros(), Vector3::zeros()),
@@ -389,8 +395,13 @@ impl Cell {
             &mut self.scratch,
         );
         let p = self.config.contact;
-        let previous = std::mem::take(&mut self.contacts);
-        let mut claimed = vec![false; previous.len()];
+        // Last substep's contacts move to `previous` (its buffer reused, no allocation).
+        std::mem::swap(&mut self.contacts, &mut self.previous);
+        self.contacts.clear();
+        let previous = &self.previous;
+        self.claimed.clear();
+        self.claimed.resize(previous.len(), false);
+        let claimed = &mut self.claimed;
         for c in &self.scratch {
             let lever = c.point - com;
             let v_point = self.linear + self.angular.cross(&lever);

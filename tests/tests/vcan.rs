@@ -286,28 +286,48 @@ fn frames_on_the_wire_are_exactly_the_protocols() {
     session.poll().expect("one poll");
     let seen = dump.stop();
 
-    // Written out from the protocol layout: request, then answer, big-endian fields.
-    let mut expect: Vec<String> = [
-        "23F#",
-        "23F#04010007", // firmware 4.1 build 7
-        "235#",
+    // Written out from the protocol layout: the host's requests and the sensor's
+    // answers, big-endian fields.
+    let mut requests: Vec<String> = ["23F#", "235#", "238#", "237#"].map(String::from).to_vec();
+    let mut answers: Vec<String> = [
+        "23F#04010007",         // firmware 4.1 build 7
         "235#4654323436303120", // "FT24601 "
-        "238#",
-        "238#0203", // N, N·m
-        "237#",
+        "238#0203",             // N, N·m
         "237#000F4240000F4240", // 1,000,000 counts per N and per N·m
     ]
     .map(String::from)
     .to_vec();
     for (row, r) in config.calibration.iter().enumerate() {
-        expect.push(format!("232#{row:02X}"));
-        expect.push(format!("232#{}{}", hex_f32(r[0]), hex_f32(r[1])));
-        expect.push(format!("233#{}{}", hex_f32(r[2]), hex_f32(r[3])));
-        expect.push(format!("234#{}{}", hex_f32(r[4]), hex_f32(r[5])));
+        requests.push(format!("232#{row:02X}"));
+        answers.push(format!("232#{}{}", hex_f32(r[0]), hex_f32(r[1])));
+        answers.push(format!("233#{}{}", hex_f32(r[2]), hex_f32(r[3])));
+        answers.push(format!("234#{}{}", hex_f32(r[4]), hex_f32(r[5])));
     }
     // Zero load: the gauges are the offsets. Status 0, then SG0 SG2 SG4; SG1 SG3 SG5.
-    expect.extend(["230#", "230#0000000100030005", "231#000200040006"].map(String::from));
-    assert_eq!(seen, expect);
+    requests.push("230#".into());
+    answers.extend(["230#0000000100030005", "231#000200040006"].map(String::from));
+    assert_interleaves(&seen, &requests, &answers);
+}
+
+/// Asserts that `seen` is `requests` and `answers` merged, each in its own order. Each
+/// sender's frames arrive in order, but vcan delivers through per-CPU queues, so a
+/// listener may see an answer before the request it answers (it happened in the VM).
+/// Where a frame could be either (an echo), which it is taken for changes nothing.
+fn assert_interleaves(seen: &[String], requests: &[String], answers: &[String]) {
+    let (mut r, mut a) = (requests.iter().peekable(), answers.iter().peekable());
+    for frame in seen {
+        if r.peek() == Some(&frame) {
+            r.next();
+        } else if a.peek() == Some(&frame) {
+            a.next();
+        } else {
+            panic!("unexpected {frame}: seen {seen:?}, want {requests:?} and {answers:?}");
+        }
+    }
+    assert!(
+        r.peek().is_none() && a.peek().is_none(),
+        "missing frames: seen {seen:?}, want {requests:?} and {answers:?}"
+    );
 }
 
 #[test]
@@ -327,17 +347,15 @@ fn cansend_drives_the_virtual_sensor() {
     cansend("250#");
     cansend("256#03"); // select calibration 3: echoed
     let seen = dump.stop();
-    let expect = [
-        "25F#",
+    let sent = ["25F#", "250#00", "250#", "256#03"].map(String::from);
+    let answers = [
         "25F#04010007",
-        "250#00",
-        "250#",
         "250#0000000100030005",
         "251#000200040006",
         "256#03",
-        "256#03",
-    ];
-    assert_eq!(seen, expect);
+    ]
+    .map(String::from);
+    assert_interleaves(&seen, &sent, &answers);
 }
 
 #[test]

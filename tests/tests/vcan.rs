@@ -15,7 +15,9 @@ use std::time::{Duration, Instant};
 
 use shared::ati::session::SessionError;
 use shared::ati::{Opcode, Status};
-use tools::mini45::{Fault, FaultPlan, Mini45Config, VirtualMini45, WrenchSource, serve};
+use tools::mini45::{
+    Fault, FaultPlan, Mini45Config, VirtualMini45, WrenchSource, serve, test_load,
+};
 
 const IFACE: &str = "vcan0";
 /// Deadline per answer. Generous: under software emulation, on a host busy with other
@@ -52,17 +54,9 @@ fn start_sensor(config: Mini45Config, source: impl WrenchSource + 'static) -> Ru
     }
 }
 
+/// The test load of the n-th loaded answer (one per millisecond at 1 kHz).
 fn signal(n: u64) -> [f64; 6] {
-    let t = n as f64 * 1e-3;
-    let s = |f: f64, a: f64| a * (std::f64::consts::TAU * f * t).sin();
-    [
-        s(0.7, 20.0),
-        s(1.3, -15.0),
-        10.0 + s(0.4, 30.0),
-        s(0.9, 0.3),
-        s(1.1, -0.25),
-        s(0.5, 0.1),
-    ]
+    test_load(n as f64 * 1e-3)
 }
 
 #[test]

@@ -417,6 +417,21 @@ impl embedded_can::nb::Can for LoopbackBus {
     }
 }
 
+/// A test load at `t` seconds: a different slow sine on each channel, forces up to
+/// ±40 N and torques up to ±0.3 N·m, inside the Mini45's range (the driver tests'
+/// signal, in-process and over vcan).
+pub fn test_load(t: f64) -> [f64; 6] {
+    let s = |f: f64, a: f64| a * (std::f64::consts::TAU * f * t).sin();
+    [
+        s(0.7, 20.0),
+        s(1.3, -15.0),
+        10.0 + s(0.4, 30.0),
+        s(0.9, 0.3),
+        s(1.1, -0.25),
+        s(0.5, 0.1),
+    ]
+}
+
 /// Converts between the codec's frame and SocketCAN's.
 pub fn to_socketcan(f: &RawFrame) -> Option<socketcan::CanFrame> {
     use embedded_can::Frame as _;

@@ -5,20 +5,11 @@ use shared::ati::codec::FirmwareVersion;
 use shared::ati::session::{Clock, SessionError};
 use shared::ati::{Opcode, Session, Status};
 use tools::mini45::{
-    Fault, FaultPlan, LoopbackBus, Mini45Config, NoBusError, SimClock, VirtualMini45,
+    Fault, FaultPlan, LoopbackBus, Mini45Config, NoBusError, SimClock, VirtualMini45, test_load,
 };
 
 fn signal(t_us: u64) -> [f64; 6] {
-    let t = t_us as f64 * 1e-6;
-    let s = |f: f64, a: f64| a * (std::f64::consts::TAU * f * t).sin();
-    [
-        s(0.7, 20.0),
-        s(1.3, -15.0),
-        10.0 + s(0.4, 30.0),
-        s(0.9, 0.3),
-        s(1.1, -0.25),
-        s(0.5, 0.1),
-    ]
+    test_load(t_us as f64 * 1e-6)
 }
 
 fn session(

@@ -38,6 +38,7 @@ fn the_demonstrator_inserts_and_the_fit_learns_a_stable_model_that_predicts_it()
         &FitOptions {
             components: 3,
             seed: 1,
+            em_starts: 4, // EM's local optima differ on 6 demonstrations: keep the best
             ..FitOptions::default()
         },
     )
@@ -58,8 +59,8 @@ fn the_demonstrator_inserts_and_the_fit_learns_a_stable_model_that_predicts_it()
     // The skill is recovered in behaviour: on demonstrations the fit never saw, the
     // model's lateral velocity (v_x and v_y pooled) follows the person's. Loosely: the
     // person reacts to the wrench of 60–120 ms before and trembles, so the wrench now
-    // explains only part of the velocity now (measured r = 0.39 with fit seed 1; other EM
-    // seeds reach other local optima, r 0.15–0.39); by chance |r| would
+    // explains only part of the velocity now (measured r = 0.39; single EM runs from
+    // other seeds reach other local optima, r 0.15–0.39); by chance |r| would
     // be about 1/√n ≈ 0.01, so r > 0.15 is far from chance and well below the measure.
     let (mut demo, mut model) = (Vec::new(), Vec::new());
     for seed in 100..103 {

@@ -82,6 +82,7 @@ fn teach_writes_a_stable_model_and_reports_the_held_out_error() {
         init: None,
         seed: 1,
         restarts: 4,
+        em_starts: 2,
         max_iter: 100,
         tol: 1e-3,
         reg_covar: 1e-3,

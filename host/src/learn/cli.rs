@@ -45,6 +45,9 @@ pub enum LearnCommand {
         /// Independent K-means++ seedings.
         #[arg(long, default_value_t = FitOptions::default().kmeans_restarts)]
         restarts: usize,
+        /// EM runs from that many of the seedings; the most likely fit is kept.
+        #[arg(long, default_value_t = FitOptions::default().em_starts)]
+        em_starts: usize,
         /// EM iteration cap.
         #[arg(long, default_value_t = EmOptions::default().max_iter)]
         max_iter: usize,
@@ -221,6 +224,7 @@ pub fn run(cmd: LearnCommand) -> CliResult {
             init,
             seed,
             restarts,
+            em_starts,
             max_iter,
             tol,
             reg_covar,
@@ -231,6 +235,7 @@ pub fn run(cmd: LearnCommand) -> CliResult {
                 components: components.into(),
                 seed,
                 kmeans_restarts: restarts,
+                em_starts,
                 em: EmOptions {
                     max_iter,
                     tol,
@@ -399,7 +404,7 @@ fn fit(
         },
     );
     let provenance = format!(
-        "learned: pegctl learn fit {} ({} samples) K={k}{chosen} seed={} restarts={} max_iter={} tol={} reg_covar={}; {iterations} iterations, {}; mean log-likelihood {}",
+        "learned: pegctl learn fit {} ({} samples) K={k}{chosen} seed={} restarts={} em_starts={} max_iter={} tol={} reg_covar={}; {iterations} iterations, {}; mean log-likelihood {}",
         match samples {
             [one] => one.display().to_string(),
             many => format!("{} demonstration logs", many.len()),
@@ -407,6 +412,7 @@ fn fit(
         data.len(),
         options.seed,
         options.kmeans_restarts,
+        options.em_starts,
         options.em.max_iter,
         options.em.tol,
         options.em.reg_covar,

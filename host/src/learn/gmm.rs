@@ -164,6 +164,10 @@ pub struct FitOptions {
     /// Independent K-means++ seedings; EM starts from the one of lowest inertia (and
     /// from the next ones, in order, if a component collapses).
     pub kmeans_restarts: usize,
+    /// EM runs, from the first `em_starts` seedings that do not collapse (by inertia);
+    /// the fit of highest likelihood is kept. EM finds a local optimum, and on few
+    /// demonstrations those differ (docs/learning.md); 1 keeps the first.
+    pub em_starts: usize,
     /// EM settings.
     pub em: EmOptions,
 }
@@ -174,6 +178,7 @@ impl Default for FitOptions {
             components: 15,
             seed: 1,
             kmeans_restarts: 4,
+            em_starts: 1,
             em: EmOptions::default(),
         }
     }
@@ -706,19 +711,33 @@ pub fn fit_observed(
     let mut rng = StdRng::seed_from_u64(options.seed);
     let starts = kmeans(&z, k, options.kmeans_restarts, &mut rng, options.em.threads)?;
     let mut last_error = FitError::NoComponents;
+    let mut best: Option<Fit> = None;
+    let mut runs = 0;
     for (start, clustering) in starts.iter().enumerate() {
+        if runs == options.em_starts.max(1) {
+            break;
+        }
         let labels = split_for_small_clusters(&z, &clustering.labels, k);
         let run = mixture_from_labels(&z, &labels, k, options.em.reg_covar)
             .and_then(|init| em_observed(&z, init, &options.em, observe));
         match run {
-            Ok(result) => return finish(&standard, &z, result, start, options.em.threads),
+            Ok(result) => {
+                runs += 1;
+                let fit = finish(&standard, &z, result, start, options.em.threads)?;
+                if best
+                    .as_ref()
+                    .is_none_or(|b| fit.mean_log_likelihood > b.mean_log_likelihood)
+                {
+                    best = Some(fit);
+                }
+            }
             Err(e @ (FitError::Collapsed { .. } | FitError::NotPositiveDefinite { .. })) => {
                 last_error = e;
             }
             Err(e) => return Err(e),
         }
     }
-    Err(last_error)
+    best.ok_or(last_error)
 }
 
 /// A fit's result back in SI units, with its log-likelihoods.
@@ -1048,6 +1067,7 @@ mod tests {
             components: k,
             seed: 3,
             kmeans_restarts: 2,
+            em_starts: 1,
             em: EmOptions {
                 threads: 2,
                 ..EmOptions::default()
@@ -1066,6 +1086,38 @@ mod tests {
             (ours - naive).abs() < 1e-10 * naive.abs(),
             "{ours} vs {naive}"
         );
+    }
+
+    #[test]
+    fn more_em_starts_keep_the_most_likely_fit() {
+        let mut rng = StdRng::seed_from_u64(2);
+        let data = sample_mixture(&truth(&mut rng), 1200, &mut rng).unwrap();
+        // K = 4 on three clusters: EM's local optima differ with the seeding.
+        let mut improved = 0;
+        for seed in 0..8 {
+            let fit_with = |em_starts| {
+                let options = FitOptions {
+                    components: 4,
+                    seed,
+                    kmeans_restarts: 4,
+                    em_starts,
+                    ..options(4)
+                };
+                fit(&data, &options).unwrap()
+            };
+            let (one, four) = (fit_with(1), fit_with(4));
+            // The four runs include the one run: never worse, sometimes better.
+            assert!(
+                four.mean_log_likelihood >= one.mean_log_likelihood,
+                "seed {seed}: {} < {}",
+                four.mean_log_likelihood,
+                one.mean_log_likelihood
+            );
+            if four.mean_log_likelihood > one.mean_log_likelihood + 1e-9 {
+                improved += 1;
+            }
+        }
+        assert!(improved > 0, "no seed found a better optimum");
     }
 
     #[test]

@@ -45,7 +45,8 @@ pub enum LearnCommand {
         /// Independent K-means++ seedings.
         #[arg(long, default_value_t = FitOptions::default().kmeans_restarts)]
         restarts: usize,
-        /// EM runs from that many of the seedings; the most likely fit is kept.
+        /// EM runs from that many of the seedings (at most --restarts); the most
+        /// likely fit is kept.
         #[arg(long, default_value_t = FitOptions::default().em_starts)]
         em_starts: usize,
         /// EM iteration cap.

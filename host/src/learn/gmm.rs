@@ -164,7 +164,8 @@ pub struct FitOptions {
     /// Independent K-means++ seedings; EM starts from the one of lowest inertia (and
     /// from the next ones, in order, if a component collapses).
     pub kmeans_restarts: usize,
-    /// EM runs, from the first `em_starts` seedings that do not collapse (by inertia);
+    /// EM runs, from the first `em_starts` seedings that do not collapse (by inertia;
+    /// at most `kmeans_restarts`);
     /// the fit of highest likelihood is kept. EM finds a local optimum, and on few
     /// demonstrations those differ (docs/learning.md); 1 keeps the first.
     pub em_starts: usize,

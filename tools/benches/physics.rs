@@ -9,11 +9,7 @@ use tools::physics::sim::{Cell, CellConfig, JointParams};
 
 fn insertion() -> (f64, f64, usize) {
     let config = CellConfig {
-        joint: JointParams {
-            lateral: 2_000.0,
-            axial: 20_000.0,
-            ..JointParams::default()
-        },
+        joint: JointParams::soft(),
         ..CellConfig::default()
     };
     let length = config.geometry.peg_length;

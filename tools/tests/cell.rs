@@ -23,11 +23,7 @@ fn cycle(k: u32, flange: nalgebra::Isometry3<f64>) -> Cycle {
 fn the_peg_follows_the_flange_into_the_hole_and_the_sensor_reads_the_physics() {
     let home = VirtualFanuc::new(Config::default()).flange();
     let config = CellConfig {
-        joint: JointParams {
-            lateral: 2_000.0,
-            axial: 20_000.0,
-            ..JointParams::default()
-        },
+        joint: JointParams::soft(),
         ..CellConfig::default()
     };
     let layout = Layout::below(&home, 0.03, config.geometry.peg_length, 2e-3);

@@ -116,14 +116,10 @@ fn a_peg_dropped_on_a_flat_gains_no_energy() {
     assert!(tip_low < 1e-6, "resting penetration {tip_low:e} m");
 }
 
-/// A mount soft laterally (2 kN/m, as an RCC gives) and axially, default in tilt.
+/// The soft mount ([`JointParams::soft`]) with the given friction.
 fn soft_mount(friction: f64) -> CellConfig {
     let mut config = CellConfig {
-        joint: JointParams {
-            lateral: 2_000.0,
-            axial: 20_000.0,
-            ..JointParams::default()
-        },
+        joint: JointParams::soft(),
         ..CellConfig::default()
     };
     config.contact.friction = friction;

@@ -78,6 +78,19 @@ impl Default for JointParams {
     }
 }
 
+impl JointParams {
+    /// A mount soft laterally (2 kN/m, as a remote-centre-compliance device gives) and
+    /// axially (20 kN/m), default in tilt and twist: the tests' and benchmark's
+    /// compliant insertion.
+    pub fn soft() -> Self {
+        Self {
+            lateral: 2_000.0,
+            axial: 20_000.0,
+            ..Self::default()
+        }
+    }
+}
+
 /// The robot's position servo: commands take effect after a latency and are
 /// followed by a critically damped second-order response of limited bandwidth.
 #[derive(Clone, Copy, Debug, PartialEq)]

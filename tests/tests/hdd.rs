@@ -4,8 +4,6 @@
 //! slave as a serial port, sends its commands as link frames and checks every slot.
 //! The virtual board runs on a simulated clock, as fast as the pty drains: 60 s of
 //! 1 kHz board time take well under that of wall time (not asserted).
-use std::sync::Arc;
-use std::sync::atomic::AtomicBool;
 use std::time::Duration;
 
 use host::hdd::{ReadLimits, StreamEnd, StreamReport, open_device, read_stream, send_commands};
@@ -40,12 +38,7 @@ fn stream_through_pty(corrupt_every: Option<u64>) -> (StreamReport, (u64, u64), 
     }
     let wall = std::time::Instant::now();
     let board = std::thread::spawn(move || {
-        let limits = ServeLimits {
-            slots: Some(SLOTS),
-            realtime: false,
-            stop: Arc::new(AtomicBool::new(false)),
-        };
-        serve(&mut hdd, &mut master, &limits).expect("virtual HDD serves");
+        serve(&mut hdd, &mut master, &ServeLimits::simulated(SLOTS)).expect("virtual HDD serves");
         hdd
     });
     let mut port = open_device(&pty.slave_path, 1_000_000, Duration::from_secs(10))

@@ -3,8 +3,6 @@
 //! every slot with a pose file beside it. The virtual board runs on simulated time.
 use std::path::PathBuf;
 use std::process::ExitCode;
-use std::sync::Arc;
-use std::sync::atomic::AtomicBool;
 
 use host::hdd::HddArgs;
 use host::learn::kinematics::MarkerBody;
@@ -33,12 +31,7 @@ fn pegctl_record_logs_every_slot_from_the_virtual_hdd_on_a_pty() {
     let sensor = VirtualMini45::new(Mini45Config::default(), Box::new(load)).expect("sensor");
     let mut hdd = VirtualHdd::new(sensor, 1_000_000).expect("session");
     let board = std::thread::spawn(move || {
-        let limits = ServeLimits {
-            slots: Some(SLOTS),
-            realtime: false,
-            stop: Arc::new(AtomicBool::new(false)),
-        };
-        serve(&mut hdd, &mut master, &limits).expect("virtual HDD serves");
+        serve(&mut hdd, &mut master, &ServeLimits::simulated(SLOTS)).expect("virtual HDD serves");
     });
 
     let args = RecordArgs {

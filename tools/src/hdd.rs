@@ -200,6 +200,18 @@ pub struct ServeLimits {
     pub stop: Arc<AtomicBool>,
 }
 
+impl ServeLimits {
+    /// `slots` slots on simulated time, as fast as the reader drains, with no outside
+    /// stop: what the tests run.
+    pub fn simulated(slots: u64) -> Self {
+        Self {
+            slots: Some(slots),
+            realtime: false,
+            stop: Arc::new(AtomicBool::new(false)),
+        }
+    }
+}
+
 /// Runs the virtual board on `port` (the pty master): reads commands, streams
 /// slots while started, until a limit is reached.
 pub fn serve(hdd: &mut VirtualHdd, port: &mut File, limits: &ServeLimits) -> io::Result<()> {

@@ -1,6 +1,7 @@
 //! The cell PC's library behind `pegctl`: model files, reports, and (as later
 //! issues land) recording, learning, the robot link and the insertion controller.
 
+pub mod controller;
 pub mod hdd;
 pub mod learn;
 pub mod model;

@@ -32,6 +32,14 @@ enum Command {
     Record(host::record::RecordArgs),
     /// A demonstration log to CSV files and/or MCAP (Foxglove).
     Export(host::record::ExportArgs),
+    /// The whole teach-and-insert pipeline in the virtual cell, no hardware: runs
+    /// `pegctl-demo` (from the `tools` package, installed beside `pegctl`) with these
+    /// arguments; `pegctl demo --help` shows its options.
+    #[command(disable_help_flag = true)]
+    Demo {
+        #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
+        args: Vec<String>,
+    },
     /// The Mini45 on a SocketCAN interface (`can0` at the cell, `vcan0` in tests).
     Sensor {
         #[command(flatten)]
@@ -79,6 +87,31 @@ enum SensorCommand {
         #[arg(long, default_value = "bias.json")]
         out: PathBuf,
     },
+}
+
+/// `pegctl demo`: the virtual cell lives in the `tools` package, which depends on this
+/// one, so the demo is a sibling executable (as `cargo foo` runs `cargo-foo`):
+/// `pegctl-demo` beside this executable, else on `PATH`. docs/decisions.md says why.
+fn demo(args: &[String]) -> Result<ExitCode, Box<dyn std::error::Error>> {
+    let beside = std::env::current_exe()
+        .ok()
+        .and_then(|exe| exe.parent().map(|dir| dir.join("pegctl-demo")))
+        .filter(|p| p.is_file());
+    let program = beside.unwrap_or_else(|| PathBuf::from("pegctl-demo"));
+    let status = std::process::Command::new(&program)
+        .args(args)
+        .status()
+        .map_err(|e| {
+            format!(
+                "{}: {e} (build it with `cargo build --release -p tools --bin pegctl-demo`)",
+                program.display()
+            )
+        })?;
+    Ok(match status.code() {
+        Some(0) => ExitCode::SUCCESS,
+        Some(code) => ExitCode::from(u8::try_from(code).unwrap_or(2)),
+        None => return Err(format!("pegctl-demo: {status}").into()),
+    })
 }
 
 fn parse_byte(s: &str) -> Result<u8, String> {
@@ -197,6 +230,7 @@ fn run(cli: Cli) -> Result<ExitCode, Box<dyn std::error::Error>> {
         Command::Record(args) => host::record::run_record(args),
         Command::Export(args) => host::record::run_export(args),
         Command::Sensor { bus, command } => sensor(&bus, command),
+        Command::Demo { args } => demo(&args),
     }
 }
 

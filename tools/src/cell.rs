@@ -119,6 +119,14 @@ impl PhysicsHook {
         self.load.clone()
     }
 
+    /// Lets the peg settle on its mount for `duration` s with the robot still (before a
+    /// trial, so the sensor's bias is taken at rest).
+    pub fn settle(&mut self, duration: f64) {
+        let mut cell = self.cell.lock().unwrap_or_else(|e| e.into_inner());
+        cell.advance(duration);
+        self.load.set(cell.sensor_wrench());
+    }
+
     /// One robot cycle: follow the commanded flange, advance, publish the sensor load.
     pub fn on_cycle(&mut self, cycle: &Cycle) {
         let mut cell = self.cell.lock().unwrap_or_else(|e| e.into_inner());

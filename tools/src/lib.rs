@@ -7,4 +7,6 @@ pub mod demonstrator;
 pub mod hdd;
 pub mod mini45;
 pub mod physics;
+pub mod teach;
+pub mod trials;
 pub mod virtual_fanuc;

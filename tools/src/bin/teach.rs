@@ -1,26 +1,10 @@
-//! `teach`: the teaching half of the pipeline in the virtual cell. A simulated person
-//! demonstrates the insertion (default 50 times, from random starts); the rig's raw
-//! streams go through the learning chain (clock fit, resampling, smoothing, tip
-//! transform, contact trim, DTW alignment); a 15-component mixture is fitted; the model
-//! is written and its stability checked; held-out demonstrations measure the
-//! prediction error the paper reports (0.213 ± 2.2 mm/s). Every demonstration is
-//! written as a demonstration log (`<out>/demos/demo-<seed>.log`) through the
-//! recorder's writer and learned from as read back, as a real recording would be.
-use std::path::{Path, PathBuf};
+//! `teach`: the teaching half of the pipeline in the virtual cell (`tools::teach`):
+//! simulated demonstrations → logs → learning → model → stability → held-out error.
+use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::Parser;
-use host::learn::eval::Errors;
-use host::learn::gmm::{self, FitOptions};
-use host::learn::pipeline::{RawDemonstration, process};
-use host::learn::structure::theorem1_structure;
-use host::learn::{align_demonstrations, gmm::FitError, normalise_in_time};
-use host::model::ModelFile;
-use host::report::{self, StabilitySettings};
-use shared::admittance::FeedLaw;
-use tools::demonstrator::{
-    Demonstration, Expert, Rig, Variability, demonstrate, processing, write_log,
-};
+use tools::teach::{TeachOptions, teach};
 
 #[derive(Parser)]
 #[command(
@@ -28,222 +12,45 @@ use tools::demonstrator::{
 )]
 struct Args {
     /// Demonstrations to learn from.
-    #[arg(long, default_value_t = 50)]
+    #[arg(long, default_value_t = TeachOptions::default().demos)]
     demos: u64,
     /// Further demonstrations held out to measure the prediction error.
-    #[arg(long, default_value_t = 10)]
+    #[arg(long, default_value_t = TeachOptions::default().held_out)]
     held_out: u64,
     /// Mixture components.
-    #[arg(long, default_value_t = 15)]
+    #[arg(long, default_value_t = TeachOptions::default().components)]
     components: usize,
     /// Added to every covariance diagonal, in standardised units.
-    #[arg(long, default_value_t = 1e-3)]
+    #[arg(long, default_value_t = TeachOptions::default().reg_covar)]
     reg_covar: f64,
-    /// Fit the DTW-warped demonstrations instead of time-resampled ones (see the source).
+    /// Fit the DTW-warped demonstrations instead of time-resampled ones (see `tools::teach`).
     #[arg(long)]
     warp: bool,
     /// Seed of the first demonstration (the others follow).
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, default_value_t = TeachOptions::default().seed)]
     seed: u64,
     /// Output folder.
     #[arg(long, default_value = "out")]
     out: PathBuf,
 }
 
-/// Runs demonstrations `seeds` on both cores.
-fn demonstrations(seeds: std::ops::Range<u64>) -> Vec<(u64, Demonstration)> {
-    let (expert, variability, rig) = (Expert::default(), Variability::default(), Rig::default());
-    let seeds: Vec<u64> = seeds.collect();
-    let mut out: Vec<(u64, Demonstration)> = std::thread::scope(|s| {
-        let handles: Vec<_> = seeds
-            .chunks(seeds.len().div_ceil(2).max(1))
-            .map(|chunk| {
-                s.spawn(move || {
-                    chunk
-                        .iter()
-                        .filter_map(|&seed| {
-                            demonstrate(&expert, &variability, &rig, 20e-3, 8.0, seed)
-                                .ok()
-                                .map(|d| (seed, d))
-                        })
-                        .collect::<Vec<_>>()
-                })
-            })
-            .collect();
-        handles
-            .into_iter()
-            .flat_map(|h| h.join().unwrap_or_default())
-            .collect()
-    });
-    out.sort_by_key(|(seed, _)| *seed);
-    out
-}
-
-/// Writes each demonstration's log into `dir` and reads it back: the raw streams
-/// learning sees are what a recording holds (µs board times, f32 wrenches,
-/// quaternions), with the clock map fitted from the logged sync pairs.
-fn through_logs(
-    demos: &[(u64, Demonstration)],
-    rig: &Rig,
-    dir: &Path,
-) -> Result<Vec<RawDemonstration>, Box<dyn std::error::Error>> {
-    std::fs::create_dir_all(dir)?;
-    let mut raws = Vec::new();
-    for (seed, d) in demos {
-        let path = dir.join(format!("demo-{seed}.log"));
-        if path.exists() {
-            std::fs::remove_file(&path)?; // a simulated log is regenerated, not appended
-        }
-        write_log(d, rig, *seed, &path)?;
-        let log = host::record::read_log(&path)?;
-        if !log.report.is_clean() {
-            return Err(format!("{}: {}", path.display(), log.report.summary()).into());
-        }
-        raws.push(host::record::raw_demonstration(&log)?);
-    }
-    Ok(raws)
-}
-
 fn main() -> ExitCode {
-    match run(Args::parse()) {
-        Ok(code) => code,
+    let a = Args::parse();
+    let options = TeachOptions {
+        demos: a.demos,
+        held_out: a.held_out,
+        components: a.components,
+        reg_covar: a.reg_covar,
+        warp: a.warp,
+        seed: a.seed,
+        out: a.out,
+    };
+    match teach(&options) {
+        Ok(taught) if taught.stable => ExitCode::SUCCESS,
+        Ok(_) => ExitCode::from(3),
         Err(e) => {
             eprintln!("teach: {e}");
             ExitCode::from(2)
         }
     }
-}
-
-fn run(args: Args) -> Result<ExitCode, Box<dyn std::error::Error>> {
-    let rig = Rig::default();
-    let processing = processing(&rig);
-    let start = std::time::Instant::now();
-    let taught = demonstrations(args.seed..args.seed + args.demos);
-    let reached = taught.iter().filter(|(_, d)| d.reached).count();
-    let mean_time =
-        taught.iter().map(|(_, d)| d.duration).sum::<f64>() / taught.len().max(1) as f64;
-    println!(
-        "{} simulated demonstrations ({reached} reached 20 mm; mean {mean_time:.2} s), {:.1} s of wall time",
-        taught.len(),
-        start.elapsed().as_secs_f64()
-    );
-    let demos_dir = args.out.join("demos");
-    let logs_start = std::time::Instant::now();
-    let taught_raw = through_logs(&taught, &rig, &demos_dir)?;
-    println!(
-        "{} demonstration logs written to {} and read back, {:.1} s of wall time",
-        taught_raw.len(),
-        demos_dir.display(),
-        logs_start.elapsed().as_secs_f64()
-    );
-    // Only successful demonstrations teach (a person who jammed would redo the trial).
-    let mut processed = Vec::new();
-    for ((seed, _), raw) in taught
-        .iter()
-        .zip(&taught_raw)
-        .filter(|((_, d), _)| d.reached)
-    {
-        match process(raw, &processing) {
-            Ok(samples) => processed.push(samples),
-            Err(e) => println!("  demonstration {seed} skipped: {e}"),
-        }
-    }
-    let aligned = align_demonstrations(&processed, 0.1)?;
-    let length = processed.get(aligned.reference).map_or(0, Vec::len);
-    // What the fit sees. DTW-warped demonstrations repeat a row wherever a stretch of
-    // the reference matches one moment of a demonstration (a pause in one trial against
-    // a slow slide in another), up to hundreds of times; on these demonstrations such
-    // runs collapse components at K = 15. By default, each demonstration is instead
-    // resampled uniformly in time to the reference's length: the same equal weight per
-    // demonstration, no repeated rows. `--warp` fits the DTW-warped set.
-    let samples = if args.warp {
-        aligned.samples.clone()
-    } else {
-        normalise_in_time(&processed, length)?
-    };
-    println!(
-        "{} demonstrations, each {} onto {length} samples (DTW reference: demonstration {}; mean DTW cost {:.1}), {} samples in all",
-        processed.len(),
-        if args.warp {
-            "DTW-warped"
-        } else {
-            "resampled in time"
-        },
-        aligned.reference,
-        aligned.costs.iter().sum::<f64>() / aligned.costs.len().max(1) as f64,
-        samples.len()
-    );
-    // Regularise a little more than scikit-learn's 1e-6 (in standardised units): the
-    // contact phases hold long stretches of near-constant force, where a component
-    // would otherwise collapse onto a line.
-    let mut options = FitOptions {
-        components: args.components,
-        seed: args.seed,
-        ..FitOptions::default()
-    };
-    options.em.reg_covar = args.reg_covar;
-    let fit = gmm::fit(&samples, &options)?;
-    println!(
-        "fitted K = {}: mean log-likelihood {:.3}, converged {}",
-        fit.mixture.len(),
-        fit.mean_log_likelihood,
-        fit.converged
-    );
-
-    std::fs::create_dir_all(&args.out)?;
-    let settings = StabilitySettings::default();
-    let feed = FeedLaw::default();
-    let provenance = format!(
-        "learned from {} simulated demonstrations (seeds {}..), K = {}",
-        processed.len(),
-        args.seed,
-        args.components
-    );
-    let plain = ModelFile::new(provenance.clone(), fit.mixture.clone());
-    let plain_path = args.out.join("model-unstructured.json");
-    plain.save(&plain_path)?;
-    let (plain_report, _) = report::stability(&plain.compile(&plain_path)?, &feed, &settings);
-    println!(
-        "unstructured fit: Theorem 1 {} ({})",
-        if plain_report.holds() {
-            "holds"
-        } else {
-            "NOT shown"
-        },
-        plain_path.display()
-    );
-    let structured = theorem1_structure(&fit.mixture).map_err(|e: FitError| e.to_string())?;
-    let model = ModelFile::new(
-        format!("{provenance}, projected onto Theorem 1's structure"),
-        structured,
-    );
-    let path = args.out.join("model.json");
-    model.save(&path)?;
-    let gmr = model.compile(&path)?;
-    let (stability, text) = report::stability(&gmr, &feed, &settings);
-    println!(
-        "\nmodel {} (projected onto Theorem 1's structure):",
-        path.display()
-    );
-    print!("{text}");
-
-    // Held-out demonstrations: the demonstrated corrective velocity against the model's.
-    let held = demonstrations(args.seed + args.demos..args.seed + args.demos + args.held_out);
-    let held_raw = through_logs(&held, &rig, &demos_dir)?;
-    let mut errors = Errors::default();
-    for (_, raw) in held.iter().zip(&held_raw).filter(|((_, d), _)| d.reached) {
-        if let Ok(samples) = process(raw, &processing) {
-            errors.add(&gmr, &samples);
-        }
-    }
-    println!(
-        "\nheld-out prediction error of v_x, v_y over {} demonstrations: {}",
-        held.iter().filter(|(_, d)| d.reached).count(),
-        errors.summary()
-    );
-    Ok(if stability.holds() {
-        ExitCode::SUCCESS
-    } else {
-        ExitCode::from(3)
-    })
 }

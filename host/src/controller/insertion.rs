@@ -1,0 +1,370 @@
+//! One insertion, one robot cycle at a time: the paper's admittance loop with the
+//! cell's limits around it.
+//!
+//! Each cycle, [`Insertion::step`] takes the newest sensor sample and returns the next
+//! flange setpoint (or the end of the trial):
+//! 1. the supervisor accepts the sample (present, fresh, clean, finite);
+//! 2. the wrench is moved from the sensor to the peg tip (the shared transform) and
+//!    checked against the force and torque limits;
+//! 3. the shared admittance law (GMR + feed law, `ω_z = 0`, speed and acceleration
+//!    limits) gives the tip twist;
+//! 4. a jerk limit shapes the twist (Stream Motion faults on joint jerk);
+//! 5. the twist is integrated into the commanded tip pose, and the flange pose that
+//!    puts the tip there is checked against the workspace box;
+//! 6. progress along the insertion axis decides success, jam or timeout.
+
+use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+use shared::admittance::{AdmittanceLaw, FeedLaw, Limits};
+use shared::frames::{Sensor, Tip, Transform, Twist};
+use shared::gmr::{CELL_CAPACITY, CellGmr};
+
+use super::supervisor::{SensorFault, SensorSample, StopReason, Supervisor, SupervisorLimits};
+
+/// Everything one insertion is configured with.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct InsertionSettings {
+    /// The peg tip in the sensor frame (the wrench transform).
+    pub sensor_to_tip: Transform<Sensor, Tip>,
+    /// The sensor frame in the flange frame.
+    pub sensor_in_flange: Isometry3<f64>,
+    /// The feed along the peg axis.
+    pub feed: FeedLaw,
+    /// Speed and acceleration limits of the tip twist.
+    pub limits: Limits,
+    /// Jerk limits of the tip twist: linear (m/s³) and angular (rad/s³).
+    pub jerk: (f64, f64),
+    /// Robot cycle, s.
+    pub cycle: f64,
+    /// Distance from the tip at the start pose to the hole's top face, along the
+    /// peg axis, m.
+    pub approach: f64,
+    /// Depth below the top face that ends the trial in success, m.
+    pub depth: f64,
+    /// The trial jams when the depth has not grown by `jam_progress` in `jam_time`.
+    pub jam_time: f64,
+    /// See `jam_time`, m.
+    pub jam_progress: f64,
+    /// The trial times out after this long, s.
+    pub timeout: f64,
+    /// A tip force above this marks contact (for the contact statistics), N.
+    pub contact_force: f32,
+    /// The safety limits.
+    pub supervisor: SupervisorLimits,
+}
+
+impl InsertionSettings {
+    /// The paper's task (20 mm deep, 10 mm/s feed stopping at 20 N) for a peg of
+    /// `peg_length` m below the sensor, the sensor `sensor_in_flange`, starting
+    /// `approach` m above the hole at `start` (flange pose).
+    pub fn paper(
+        sensor_in_flange: Isometry3<f64>,
+        peg_length: f64,
+        approach: f64,
+        start: &Isometry3<f64>,
+    ) -> Self {
+        Self {
+            sensor_to_tip: Transform::along_z(-peg_length as f32),
+            sensor_in_flange,
+            feed: FeedLaw::default(),
+            limits: Limits::default(),
+            jerk: (5.0, 20.0),
+            cycle: 0.008,
+            approach,
+            depth: 20e-3,
+            jam_time: 1.0,
+            jam_progress: 0.1e-3,
+            timeout: 10.0,
+            contact_force: 0.5,
+            supervisor: SupervisorLimits::around(start, 0.1),
+        }
+    }
+
+    /// The tip frame in the flange frame.
+    pub fn tip_in_flange(&self) -> Isometry3<f64> {
+        let t = &self.sensor_to_tip;
+        let tip_in_sensor = Isometry3::from_parts(
+            Translation3::from(t.origin.cast::<f64>()),
+            UnitQuaternion::from_rotation_matrix(&t.rotation.cast::<f64>()),
+        );
+        self.sensor_in_flange * tip_in_sensor
+    }
+}
+
+/// How a trial ended.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Outcome {
+    /// The target depth was reached.
+    Success,
+    /// No progress for the jam time.
+    Jam,
+    /// The supervisor stopped the robot.
+    Abort(StopReason),
+    /// The time ran out while still progressing.
+    Timeout,
+}
+
+impl Outcome {
+    pub fn name(&self) -> &'static str {
+        match self {
+            Self::Success => "success",
+            Self::Jam => "jam",
+            Self::Abort(_) => "abort",
+            Self::Timeout => "timeout",
+        }
+    }
+}
+
+/// What the controller decided this cycle.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Step {
+    /// Command this flange pose.
+    Move(Isometry3<f64>),
+    /// The trial is over; the flange holds where it is.
+    Done(Outcome),
+}
+
+/// One cycle as the controller saw it, for logs and plots.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct CycleRecord {
+    /// Time since the trial started, s.
+    pub time: f64,
+    /// The tip wrench the law saw (N, N·m).
+    pub tip_wrench: [f32; 6],
+    /// The commanded tip twist (m/s, rad/s, tip frame).
+    pub twist: [f64; 6],
+    /// Depth below the hole's top face along the start axis, m (negative above it).
+    pub depth: f64,
+}
+
+/// The contact statistics the paper's Table I reports.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct ContactStats {
+    /// Time of the first contact, s.
+    pub first_contact: Option<f64>,
+    /// Cycles from the first contact on.
+    pub cycles: u64,
+    /// Sum of |F| and |M| over them.
+    pub force_sum: f64,
+    pub torque_sum: f64,
+    /// Largest |F| and |M|.
+    pub peak_force: f64,
+    pub peak_torque: f64,
+}
+
+impl ContactStats {
+    pub fn mean_force(&self) -> f64 {
+        self.force_sum / self.cycles.max(1) as f64
+    }
+    pub fn mean_torque(&self) -> f64 {
+        self.torque_sum / self.cycles.max(1) as f64
+    }
+}
+
+/// The controller of one insertion.
+pub struct Insertion {
+    settings: InsertionSettings,
+    supervisor: Supervisor,
+    law: AdmittanceLaw<CELL_CAPACITY>,
+    tip_in_flange: Isometry3<f64>,
+    start_tip: Isometry3<f64>,
+    tip: Isometry3<f64>,
+    /// The shaped twist and its rate of change (tip frame).
+    twist: [f64; 6],
+    accel: [f64; 6],
+    time: f64,
+    /// The deepest point so far and when the depth last grew by `jam_progress`.
+    progress: (f64, f64),
+    stats: ContactStats,
+}
+
+/// Why an insertion could not be set up.
+#[derive(Debug, thiserror::Error)]
+pub enum SetupError {
+    #[error("admittance law: {0:?}")]
+    Law(shared::admittance::ConfigError),
+    #[error("{0} must be positive and finite")]
+    Setting(&'static str),
+}
+
+impl Insertion {
+    /// A controller at rest with the flange at `flange` (the start pose).
+    pub fn new(
+        gmr: CellGmr,
+        settings: InsertionSettings,
+        flange: &Isometry3<f64>,
+    ) -> Result<Self, SetupError> {
+        let s = &settings;
+        for (name, x) in [
+            ("jerk", s.jerk.0),
+            ("jerk", s.jerk.1),
+            ("cycle", s.cycle),
+            ("depth", s.depth),
+            ("jam_time", s.jam_time),
+            ("timeout", s.timeout),
+        ] {
+            if !(x.is_finite() && x > 0.0) {
+                return Err(SetupError::Setting(name));
+            }
+        }
+        let law =
+            AdmittanceLaw::new(gmr, settings.feed, settings.limits).map_err(SetupError::Law)?;
+        let tip_in_flange = settings.tip_in_flange();
+        let tip = flange * tip_in_flange;
+        Ok(Self {
+            supervisor: Supervisor::new(settings.supervisor),
+            settings,
+            law,
+            tip_in_flange,
+            start_tip: tip,
+            tip,
+            twist: [0.0; 6],
+            accel: [0.0; 6],
+            time: 0.0,
+            progress: (f64::NEG_INFINITY, 0.0),
+            stats: ContactStats::default(),
+        })
+    }
+
+    pub fn settings(&self) -> &InsertionSettings {
+        &self.settings
+    }
+
+    pub fn stats(&self) -> &ContactStats {
+        &self.stats
+    }
+
+    /// Time since the start, s.
+    pub fn time(&self) -> f64 {
+        self.time
+    }
+
+    /// The commanded tip's depth below the hole's top face, along the start axis, m.
+    pub fn depth(&self) -> f64 {
+        let axis = self.start_tip.rotation * Vector3::z();
+        let travel = (self.start_tip.translation.vector - self.tip.translation.vector).dot(&axis);
+        travel - self.settings.approach
+    }
+
+    /// The commanded tip pose (world frame).
+    pub fn tip(&self) -> Isometry3<f64> {
+        self.tip
+    }
+
+    /// The flange pose that puts the tip where it is commanded now.
+    pub fn flange(&self) -> Isometry3<f64> {
+        self.tip * self.tip_in_flange.inverse()
+    }
+
+    /// One cycle: the newest sample in, the next setpoint (or the end) out.
+    pub fn step(
+        &mut self,
+        sample: &Result<SensorSample, SensorFault>,
+    ) -> (Step, Option<CycleRecord>) {
+        match self.try_step(sample) {
+            Ok((step, record)) => (step, Some(record)),
+            Err(reason) => {
+                self.law.reset();
+                (Step::Done(Outcome::Abort(reason)), None)
+            }
+        }
+    }
+
+    fn try_step(
+        &mut self,
+        sample: &Result<SensorSample, SensorFault>,
+    ) -> Result<(Step, CycleRecord), StopReason> {
+        let sensor = self.supervisor.sample(sample)?;
+        let tip_wrench = self.settings.sensor_to_tip.wrench(&sensor);
+        self.supervisor
+            .load(&tip_wrench.force, &tip_wrench.torque)?;
+        let dt = self.settings.cycle;
+        let target = self
+            .law
+            .step(&tip_wrench, dt as f32)
+            .map_err(|e| StopReason::Law(format!("{e:?}")))?;
+        self.shape(&target);
+        let v = Vector3::new(self.twist[0], self.twist[1], self.twist[2]);
+        let w = Vector3::new(self.twist[3], self.twist[4], self.twist[5]);
+        // The twist is the tip's, in its own frame: move the tip by it.
+        let next_tip = Isometry3::from_parts(
+            Translation3::from(self.tip.translation.vector + self.tip.rotation * v * dt),
+            self.tip.rotation * UnitQuaternion::from_scaled_axis(w * dt),
+        );
+        let next_flange = next_tip * self.tip_in_flange.inverse();
+        self.supervisor.setpoint(&next_flange)?;
+        self.tip = next_tip;
+        self.time += dt;
+        self.count_contact(&tip_wrench.force, &tip_wrench.torque);
+        let depth = self.depth();
+        let record = CycleRecord {
+            time: self.time,
+            tip_wrench: tip_wrench.to_array(),
+            twist: self.twist,
+            depth,
+        };
+        Ok((
+            self.judge(depth)
+                .map_or(Step::Move(next_flange), Step::Done),
+            record,
+        ))
+    }
+
+    /// Jerk-limited tracking of the law's twist, per component. The rate of change
+    /// moves by at most `j·dt` a cycle towards the one that closes the gap without
+    /// overshoot: the gap left once the present rate has been ramped down to zero
+    /// (`gap − a·|a|/2j`) is closed no faster than `√(2·j·|gap|)` nor than the law's
+    /// acceleration limit.
+    fn shape(&mut self, target: &Twist<Tip>) {
+        let target = target.to_array();
+        let dt = self.settings.cycle;
+        let l = &self.settings.limits;
+        for (i, target) in target.into_iter().enumerate() {
+            let (jerk, accel) = if i < 3 {
+                (self.settings.jerk.0, f64::from(l.linear_accel))
+            } else {
+                (self.settings.jerk.1, f64::from(l.angular_accel))
+            };
+            let (a, gap) = (self.accel[i], f64::from(target) - self.twist[i]);
+            let a = if gap.abs() <= jerk * dt * dt && a.abs() <= jerk * dt {
+                gap / dt // close enough to land on the target this cycle
+            } else {
+                let residual = gap - a * a.abs() / (2.0 * jerk);
+                let wanted = residual.signum() * accel.min((2.0 * jerk * residual.abs()).sqrt());
+                a + (wanted - a).clamp(-jerk * dt, jerk * dt)
+            };
+            self.accel[i] = a;
+            self.twist[i] += a * dt;
+        }
+    }
+
+    fn count_contact(&mut self, force: &Vector3<f32>, torque: &Vector3<f32>) {
+        let (f, m) = (f64::from(force.norm()), f64::from(torque.norm()));
+        let s = &mut self.stats;
+        if s.first_contact.is_none() && f > f64::from(self.settings.contact_force) {
+            s.first_contact = Some(self.time);
+        }
+        if s.first_contact.is_some() {
+            s.cycles += 1;
+            s.force_sum += f;
+            s.torque_sum += m;
+            s.peak_force = s.peak_force.max(f);
+            s.peak_torque = s.peak_torque.max(m);
+        }
+    }
+
+    fn judge(&mut self, depth: f64) -> Option<Outcome> {
+        let s = &self.settings;
+        if depth >= s.depth {
+            return Some(Outcome::Success);
+        }
+        if depth > self.progress.0 + s.jam_progress {
+            self.progress = (depth, self.time);
+        } else if self.time - self.progress.1 > s.jam_time {
+            return Some(Outcome::Jam);
+        }
+        if self.time >= s.timeout {
+            return Some(Outcome::Timeout);
+        }
+        None
+    }
+}

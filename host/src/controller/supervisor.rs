@@ -1,0 +1,271 @@
+//! The safety supervisor: every cycle, before anything moves, it checks the sensor
+//! sample and the next setpoint, and names the first thing that is wrong. A stop it
+//! returns ends the trial: the caller sends the robot a stop and commands nothing more.
+
+use core::fmt;
+
+use nalgebra::{Isometry3, Vector3};
+use serde::{Deserialize, Serialize};
+use shared::frames::{Sensor, Wrench};
+
+use crate::stream_motion::Fault;
+
+/// The newest sensor sample as the controller receives it: bias removed, sensor frame.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SensorSample {
+    /// `[F_x, F_y, F_z, M_x, M_y, M_z]`, N and N·m, sensor frame, bias removed.
+    pub wrench: [f32; 6],
+    /// How long ago it was taken, µs.
+    pub age_us: u64,
+    /// The sensor's status word (0 when clean).
+    pub status: u16,
+}
+
+/// Why the sensor has no sample to give.
+#[derive(Clone, Debug, PartialEq)]
+pub enum SensorFault {
+    /// No sample since the trial started (or the poller stopped).
+    Silent,
+    /// The newest poll failed (timeout, missing second frame, bus error ...).
+    Poll(String),
+}
+
+/// What the supervisor enforces.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SupervisorLimits {
+    /// Largest tip force magnitude, N.
+    pub max_force: f32,
+    /// Largest tip torque magnitude, N·m.
+    pub max_torque: f32,
+    /// Oldest usable sensor sample, µs.
+    pub max_sample_age_us: u64,
+    /// The box the flange must stay in (world frame, m): lower corner.
+    pub workspace_min: [f64; 3],
+    /// Upper corner.
+    pub workspace_max: [f64; 3],
+}
+
+impl SupervisorLimits {
+    /// Limits for a 25 mm peg: 40 N and 3 N·m (40 N at the 60 mm peg's length is 2.4 N·m) (a Mini45 reads ±290 N and ±10 N·m;
+    /// the paper's peaks were 5.7 N and 0.085 N·m), a sample at most 5 ms old (five
+    /// sensor periods, under one 8 ms robot cycle), and a box of ±`reach` around `centre`.
+    pub fn around(centre: &Isometry3<f64>, reach: f64) -> Self {
+        let c = centre.translation.vector;
+        Self {
+            max_force: 40.0,
+            max_torque: 3.0,
+            max_sample_age_us: 5_000,
+            workspace_min: [c.x - reach, c.y - reach, c.z - reach],
+            workspace_max: [c.x + reach, c.y + reach, c.z + reach],
+        }
+    }
+}
+
+/// Why the supervisor stopped the robot.
+#[derive(Clone, Debug, PartialEq)]
+pub enum StopReason {
+    /// No sensor sample at all.
+    SensorSilent,
+    /// The sensor's newest poll failed.
+    SensorPoll(String),
+    /// The newest sample is older than allowed.
+    SensorLate { age_us: u64 },
+    /// The sensor flagged an error in its status word.
+    SensorStatus { status: u16 },
+    /// A NaN or infinite wrench component.
+    NonFiniteWrench,
+    /// Tip force above the limit.
+    Force { newtons: f32 },
+    /// Tip torque above the limit.
+    Torque { newton_metres: f32 },
+    /// The next setpoint would leave the workspace box (flange position, m).
+    Workspace { position: [f64; 3] },
+    /// The admittance law could not produce a command.
+    Law(String),
+    /// The robot or the link to it failed.
+    Robot(Fault),
+    /// The robot did not execute the last command within its buffer's length.
+    Unfinished,
+    /// The controller could not be set up (a bad setting); nothing moved.
+    Setup(String),
+}
+
+impl StopReason {
+    /// A short name of the kind of stop, for tables.
+    pub fn kind(&self) -> &'static str {
+        match self {
+            Self::SensorSilent => "sensor silent",
+            Self::SensorPoll(_) => "sensor poll",
+            Self::SensorLate { .. } => "sensor late",
+            Self::SensorStatus { .. } => "sensor status",
+            Self::NonFiniteWrench => "non-finite wrench",
+            Self::Force { .. } => "force limit",
+            Self::Torque { .. } => "torque limit",
+            Self::Workspace { .. } => "workspace",
+            Self::Law(_) => "law",
+            Self::Robot(_) => "robot",
+            Self::Unfinished => "unfinished",
+            Self::Setup(_) => "setup",
+        }
+    }
+}
+
+impl fmt::Display for StopReason {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Self::SensorSilent => write!(f, "sensor silent: no sample"),
+            Self::SensorPoll(e) => write!(f, "sensor poll failed: {e}"),
+            Self::SensorLate { age_us } => write!(f, "sensor sample late: {age_us} µs old"),
+            Self::SensorStatus { status } => write!(f, "sensor status error 0x{status:04x}"),
+            Self::NonFiniteWrench => write!(f, "non-finite wrench"),
+            Self::Force { newtons } => write!(f, "force limit: {newtons:.1} N"),
+            Self::Torque { newton_metres } => write!(f, "torque limit: {newton_metres:.3} N·m"),
+            Self::Workspace { position: p } => write!(
+                f,
+                "setpoint outside the workspace: flange at ({:.1}, {:.1}, {:.1}) mm",
+                p[0] * 1e3,
+                p[1] * 1e3,
+                p[2] * 1e3
+            ),
+            Self::Law(e) => write!(f, "admittance law: {e}"),
+            Self::Robot(fault) => write!(f, "robot: {fault}"),
+            Self::Unfinished => write!(f, "robot did not finish the last command"),
+            Self::Setup(e) => write!(f, "setup: {e}"),
+        }
+    }
+}
+
+/// The checks, in the order the controller meets them.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Supervisor {
+    limits: SupervisorLimits,
+}
+
+impl Supervisor {
+    pub fn new(limits: SupervisorLimits) -> Self {
+        Self { limits }
+    }
+
+    pub fn limits(&self) -> &SupervisorLimits {
+        &self.limits
+    }
+
+    /// The sample's wrench if it may be used: present, fresh, clean status, finite.
+    pub fn sample(
+        &self,
+        sample: &Result<SensorSample, SensorFault>,
+    ) -> Result<Wrench<Sensor>, StopReason> {
+        let s = match sample {
+            Ok(s) => s,
+            Err(SensorFault::Silent) => return Err(StopReason::SensorSilent),
+            Err(SensorFault::Poll(e)) => return Err(StopReason::SensorPoll(e.clone())),
+        };
+        if s.status != 0 {
+            return Err(StopReason::SensorStatus { status: s.status });
+        }
+        if s.age_us > self.limits.max_sample_age_us {
+            return Err(StopReason::SensorLate { age_us: s.age_us });
+        }
+        let w = Wrench::from_array(s.wrench);
+        if !w.is_finite() {
+            return Err(StopReason::NonFiniteWrench);
+        }
+        Ok(w)
+    }
+
+    /// The tip wrench against the force and torque limits (the same wrench the law sees).
+    pub fn load(&self, force: &Vector3<f32>, torque: &Vector3<f32>) -> Result<(), StopReason> {
+        let (f, m) = (force.norm(), torque.norm());
+        if f > self.limits.max_force {
+            return Err(StopReason::Force { newtons: f });
+        }
+        if m > self.limits.max_torque {
+            return Err(StopReason::Torque { newton_metres: m });
+        }
+        Ok(())
+    }
+
+    /// The next flange setpoint against the workspace box.
+    pub fn setpoint(&self, flange: &Isometry3<f64>) -> Result<(), StopReason> {
+        let p = flange.translation.vector;
+        let (lo, hi) = (&self.limits.workspace_min, &self.limits.workspace_max);
+        let inside = (0..3).all(|i| p[i].is_finite() && p[i] >= lo[i] && p[i] <= hi[i]);
+        if inside {
+            Ok(())
+        } else {
+            Err(StopReason::Workspace {
+                position: [p.x, p.y, p.z],
+            })
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn supervisor() -> Supervisor {
+        Supervisor::new(SupervisorLimits::around(&Isometry3::identity(), 0.1))
+    }
+
+    fn sample(wrench: [f32; 6]) -> Result<SensorSample, SensorFault> {
+        Ok(SensorSample {
+            wrench,
+            age_us: 1_000,
+            status: 0,
+        })
+    }
+
+    #[test]
+    fn a_clean_fresh_sample_passes_and_each_defect_is_named() {
+        let s = supervisor();
+        assert!(s.sample(&sample([1.0, 2.0, 3.0, 0.0, 0.0, 0.0])).is_ok());
+        assert_eq!(
+            s.sample(&Err(SensorFault::Silent)),
+            Err(StopReason::SensorSilent)
+        );
+        let mut late = sample([0.0; 6]);
+        if let Ok(x) = late.as_mut() {
+            x.age_us = 5_001;
+        }
+        assert_eq!(
+            s.sample(&late),
+            Err(StopReason::SensorLate { age_us: 5_001 })
+        );
+        let mut flagged = sample([0.0; 6]);
+        if let Ok(x) = flagged.as_mut() {
+            x.status = 0x8000;
+        }
+        assert_eq!(
+            s.sample(&flagged),
+            Err(StopReason::SensorStatus { status: 0x8000 })
+        );
+        assert_eq!(
+            s.sample(&sample([0.0, f32::NAN, 0.0, 0.0, 0.0, 0.0])),
+            Err(StopReason::NonFiniteWrench)
+        );
+    }
+
+    #[test]
+    fn load_and_workspace_limits_are_inclusive_bounds() {
+        let s = supervisor();
+        let z = Vector3::zeros();
+        assert!(s.load(&Vector3::new(0.0, 0.0, 40.0), &z).is_ok());
+        assert!(matches!(
+            s.load(&Vector3::new(30.0, 0.0, 30.0), &z),
+            Err(StopReason::Force { .. })
+        ));
+        assert!(matches!(
+            s.load(&z, &Vector3::new(0.0, 3.1, 0.0)),
+            Err(StopReason::Torque { .. })
+        ));
+        let at = |x: f64| Isometry3::translation(x, 0.0, 0.0);
+        assert!(s.setpoint(&at(0.1)).is_ok());
+        assert!(matches!(
+            s.setpoint(&at(0.1001)),
+            Err(StopReason::Workspace { .. })
+        ));
+        assert!(s.setpoint(&at(f64::NAN)).is_err());
+    }
+}

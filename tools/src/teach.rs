@@ -1,0 +1,276 @@
+//! The teaching half of the pipeline in the virtual cell, as a library (the `teach`
+//! binary and `pegctl-demo` run it): a simulated person demonstrates the insertion
+//! (from random starts); the rig's raw streams go through the learning chain (clock
+//! fit, resampling, smoothing, tip transform, contact trim, DTW alignment); a mixture
+//! is fitted, projected onto Theorem 1's structure, written and checked; held-out
+//! demonstrations measure the prediction error the paper reports (0.213 ± 2.2 mm/s).
+//! Every demonstration is written as a demonstration log (`<out>/demos/demo-<seed>.log`)
+//! through the recorder's writer and learned from as read back, as a real recording
+//! would be.
+use std::path::{Path, PathBuf};
+
+use host::learn::eval::Errors;
+use host::learn::gmm::{self, FitOptions, Sample};
+use host::learn::pipeline::{RawDemonstration, process};
+use host::learn::structure::theorem1_structure;
+use host::learn::{align_demonstrations, gmm::FitError, normalise_in_time};
+use host::model::ModelFile;
+use host::report::{self, StabilitySettings};
+use shared::admittance::FeedLaw;
+use shared::gmr::CellGmr;
+
+use crate::demonstrator::{
+    Demonstration, Expert, Rig, Variability, demonstrate, processing, write_log,
+};
+
+type Error = Box<dyn std::error::Error + Send + Sync>;
+
+/// What to teach from and how to fit.
+#[derive(Clone, Debug)]
+pub struct TeachOptions {
+    /// Demonstrations to learn from.
+    pub demos: u64,
+    /// Further demonstrations held out to measure the prediction error.
+    pub held_out: u64,
+    /// Mixture components.
+    pub components: usize,
+    /// Added to every covariance diagonal, in standardised units.
+    pub reg_covar: f64,
+    /// Fit the DTW-warped demonstrations instead of time-resampled ones.
+    pub warp: bool,
+    /// Seed of the first demonstration (the others follow) and of the fit.
+    pub seed: u64,
+    /// Output folder (`demos/`, `model.json`, `model-unstructured.json`).
+    pub out: PathBuf,
+}
+
+impl Default for TeachOptions {
+    fn default() -> Self {
+        Self {
+            demos: 50,
+            held_out: 10,
+            components: 15,
+            // A little more than scikit-learn's 1e-6 (in standardised units): the
+            // contact phases hold long stretches of near-constant force, where a
+            // component would otherwise collapse onto a line.
+            reg_covar: 1e-3,
+            warp: false,
+            seed: 1,
+            out: PathBuf::from("out"),
+        }
+    }
+}
+
+/// What teaching produced.
+pub struct Taught {
+    /// The learned model, compiled for the cell (projected onto Theorem 1's structure).
+    pub gmr: CellGmr,
+    /// Where it was written.
+    pub model_path: PathBuf,
+    /// Theorem 1 holds for it.
+    pub stable: bool,
+    /// The samples the mixture was fitted to (SI, tip frame), for baselines.
+    pub samples: Vec<Sample>,
+    /// Held-out prediction errors.
+    pub held_out: Errors,
+}
+
+/// Runs demonstrations `seeds` on both cores.
+pub fn demonstrations(seeds: std::ops::Range<u64>) -> Vec<(u64, Demonstration)> {
+    let (expert, variability, rig) = (Expert::default(), Variability::default(), Rig::default());
+    let seeds: Vec<u64> = seeds.collect();
+    let mut out: Vec<(u64, Demonstration)> = std::thread::scope(|s| {
+        let handles: Vec<_> = seeds
+            .chunks(seeds.len().div_ceil(2).max(1))
+            .map(|chunk| {
+                s.spawn(move || {
+                    chunk
+                        .iter()
+                        .filter_map(|&seed| {
+                            demonstrate(&expert, &variability, &rig, 20e-3, 8.0, seed)
+                                .ok()
+                                .map(|d| (seed, d))
+                        })
+                        .collect::<Vec<_>>()
+                })
+            })
+            .collect();
+        handles
+            .into_iter()
+            .flat_map(|h| h.join().unwrap_or_default())
+            .collect()
+    });
+    out.sort_by_key(|(seed, _)| *seed);
+    out
+}
+
+/// Writes each demonstration's log into `dir` and reads it back: the raw streams
+/// learning sees are what a recording holds (µs board times, f32 wrenches,
+/// quaternions), with the clock map fitted from the logged sync pairs.
+fn through_logs(
+    demos: &[(u64, Demonstration)],
+    rig: &Rig,
+    dir: &Path,
+) -> Result<Vec<RawDemonstration>, Error> {
+    std::fs::create_dir_all(dir)?;
+    let mut raws = Vec::new();
+    for (seed, d) in demos {
+        let path = dir.join(format!("demo-{seed}.log"));
+        if path.exists() {
+            std::fs::remove_file(&path)?; // a simulated log is regenerated, not appended
+        }
+        write_log(d, rig, *seed, &path)?;
+        let log = host::record::read_log(&path)?;
+        if !log.report.is_clean() {
+            return Err(format!("{}: {}", path.display(), log.report.summary()).into());
+        }
+        raws.push(host::record::raw_demonstration(&log)?);
+    }
+    Ok(raws)
+}
+
+/// A mixture fitted to `samples` and projected onto Theorem 1's structure.
+pub fn fit_structured(
+    samples: &[Sample],
+    components: usize,
+    reg_covar: f64,
+    seed: u64,
+) -> Result<(gmm::Fit, Vec<shared::gmr::JointGaussian>), Error> {
+    let mut options = FitOptions {
+        components,
+        seed,
+        ..FitOptions::default()
+    };
+    options.em.reg_covar = reg_covar;
+    let fit = gmm::fit(samples, &options)?;
+    let structured = theorem1_structure(&fit.mixture).map_err(|e: FitError| e.to_string())?;
+    Ok((fit, structured))
+}
+
+/// Teaches: demonstrations, logs, learning, model, stability, held-out error; says
+/// what it does on standard output.
+pub fn teach(args: &TeachOptions) -> Result<Taught, Error> {
+    let rig = Rig::default();
+    let processing = processing(&rig);
+    let start = std::time::Instant::now();
+    let taught = demonstrations(args.seed..args.seed + args.demos);
+    let reached = taught.iter().filter(|(_, d)| d.reached).count();
+    let mean_time =
+        taught.iter().map(|(_, d)| d.duration).sum::<f64>() / taught.len().max(1) as f64;
+    println!(
+        "{} simulated demonstrations ({reached} reached 20 mm; mean {mean_time:.2} s), {:.1} s of wall time",
+        taught.len(),
+        start.elapsed().as_secs_f64()
+    );
+    let demos_dir = args.out.join("demos");
+    let logs_start = std::time::Instant::now();
+    let taught_raw = through_logs(&taught, &rig, &demos_dir)?;
+    println!(
+        "{} demonstration logs written to {} and read back, {:.1} s of wall time",
+        taught_raw.len(),
+        demos_dir.display(),
+        logs_start.elapsed().as_secs_f64()
+    );
+    // Only successful demonstrations teach (a person who jammed would redo the trial).
+    let mut processed = Vec::new();
+    for ((seed, _), raw) in taught
+        .iter()
+        .zip(&taught_raw)
+        .filter(|((_, d), _)| d.reached)
+    {
+        match process(raw, &processing) {
+            Ok(samples) => processed.push(samples),
+            Err(e) => println!("  demonstration {seed} skipped: {e}"),
+        }
+    }
+    let aligned = align_demonstrations(&processed, 0.1)?;
+    let length = processed.get(aligned.reference).map_or(0, Vec::len);
+    // What the fit sees. DTW-warped demonstrations repeat a row wherever a stretch of
+    // the reference matches one moment of a demonstration (a pause in one trial against
+    // a slow slide in another), up to hundreds of times; on these demonstrations such
+    // runs collapse components at K = 15. By default, each demonstration is instead
+    // resampled uniformly in time to the reference's length: the same equal weight per
+    // demonstration, no repeated rows. `warp` fits the DTW-warped set.
+    let samples = if args.warp {
+        aligned.samples.clone()
+    } else {
+        normalise_in_time(&processed, length)?
+    };
+    println!(
+        "{} demonstrations, each {} onto {length} samples (DTW reference: demonstration {}; mean DTW cost {:.1}), {} samples in all",
+        processed.len(),
+        if args.warp {
+            "DTW-warped"
+        } else {
+            "resampled in time"
+        },
+        aligned.reference,
+        aligned.costs.iter().sum::<f64>() / aligned.costs.len().max(1) as f64,
+        samples.len()
+    );
+    let (fit, structured) = fit_structured(&samples, args.components, args.reg_covar, args.seed)?;
+    println!(
+        "fitted K = {}: mean log-likelihood {:.3}, converged {}",
+        fit.mixture.len(),
+        fit.mean_log_likelihood,
+        fit.converged
+    );
+
+    std::fs::create_dir_all(&args.out)?;
+    let settings = StabilitySettings::default();
+    let feed = FeedLaw::default();
+    let provenance = format!(
+        "learned from {} simulated demonstrations (seeds {}..), K = {}",
+        processed.len(),
+        args.seed,
+        args.components
+    );
+    let plain = ModelFile::new(provenance.clone(), fit.mixture.clone());
+    let plain_path = args.out.join("model-unstructured.json");
+    plain.save(&plain_path)?;
+    let (plain_report, _) = report::stability(&plain.compile(&plain_path)?, &feed, &settings);
+    println!(
+        "unstructured fit: Theorem 1 {} ({})",
+        if plain_report.holds() {
+            "holds"
+        } else {
+            "NOT shown"
+        },
+        plain_path.display()
+    );
+    let model = ModelFile::new(
+        format!("{provenance}, projected onto Theorem 1's structure"),
+        structured,
+    );
+    let path = args.out.join("model.json");
+    model.save(&path)?;
+    let gmr = model.compile(&path)?;
+    let (stability, text) = report::stability(&gmr, &feed, &settings);
+    println!(
+        "\nmodel {} (projected onto Theorem 1's structure):",
+        path.display()
+    );
+    print!("{text}");
+
+    // Held-out demonstrations: the demonstrated corrective velocity against the model's.
+    let held = demonstrations(args.seed + args.demos..args.seed + args.demos + args.held_out);
+    let held_raw = through_logs(&held, &rig, &demos_dir)?;
+    let mut errors = Errors::default();
+    for (_, raw) in held.iter().zip(&held_raw).filter(|((_, d), _)| d.reached) {
+        if let Ok(samples) = process(raw, &processing) {
+            errors.add(&gmr, &samples);
+        }
+    }
+    println!(
+        "\nheld-out prediction error of v_x, v_y over {} demonstrations: {}",
+        held.iter().filter(|(_, d)| d.reached).count(),
+        errors.summary()
+    );
+    Ok(Taught {
+        gmr,
+        model_path: path,
+        stable: stability.holds(),
+        samples,
+        held_out: errors,
+    })
+}

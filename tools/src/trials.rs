@@ -1,0 +1,218 @@
+//! Insertion trials in the virtual cell: the insertion controller (`host::controller`,
+//! the code `pegctl run` runs) drives the virtual FANUC over loopback UDP in lock-step
+//! and reads the virtual Mini45 through the CAN driver on an in-process bus; the
+//! physics follows the flange. One trial per call, reproducible from its inputs.
+
+use std::net::SocketAddr;
+use std::path::Path;
+use std::time::Duration;
+
+use host::controller::{Insertion, InsertionSettings, PollOnDemand, TrialReport, run_trial};
+use host::stream_motion::{Client, ClientConfig};
+use nalgebra::{Isometry3, Translation3, UnitQuaternion};
+use rand::rngs::StdRng;
+use rand::{Rng, SeedableRng};
+use shared::ati::Session;
+use shared::gmr::CellGmr;
+
+use crate::cell::{Layout, PhysicsHook};
+use crate::mini45::{LoopbackBus, Mini45Config, SimClock, VirtualMini45};
+use crate::physics::sim::CellConfig;
+use crate::virtual_fanuc::{Clock, Config, Server, VirtualFanuc};
+
+/// The sensor origin's distance from the flange along the tool axis, m.
+pub const SENSOR_OFFSET: f64 = 0.03;
+/// The tip's height above the hole's top face at the start, m.
+pub const APPROACH: f64 = 2e-3;
+
+/// How far the peg starts from the hole's axis, in the hole frame.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Misalignment {
+    /// Lateral offset of the tip, m.
+    pub offset: [f64; 2],
+    /// Tilt about the hole's x and y axes, rad.
+    pub tilt: [f64; 2],
+}
+
+impl Misalignment {
+    /// Drawn uniformly within ±`offset` m and ±`tilt` rad on each axis.
+    pub fn draw(offset: f64, tilt: f64, rng: &mut StdRng) -> Self {
+        let mut u = |a: f64| {
+            if a > 0.0 {
+                rng.random_range(-a..=a)
+            } else {
+                0.0
+            }
+        };
+        Self {
+            offset: [u(offset), u(offset)],
+            tilt: [u(tilt), u(tilt)],
+        }
+    }
+
+    /// The radial offset, m.
+    pub fn radial(&self) -> f64 {
+        self.offset[0].hypot(self.offset[1])
+    }
+
+    /// The peg tip's start pose in the hole frame, `approach` m above the top face.
+    pub fn tip_in_hole(&self, approach: f64) -> Isometry3<f64> {
+        Isometry3::from_parts(
+            Translation3::new(self.offset[0], self.offset[1], approach),
+            UnitQuaternion::from_euler_angles(self.tilt[0], self.tilt[1], 0.0),
+        )
+    }
+}
+
+/// A trial's result with what the physics saw.
+#[derive(Clone, Debug)]
+pub struct CellTrial {
+    pub report: TrialReport,
+    /// The true depth of the tip below the top face at the end, m.
+    pub true_depth: f64,
+}
+
+/// Runs one insertion with `gmr` in the physics `physics`, from `start`.
+/// `settings` adjusts the paper's task settings (feed law, limits) before the run.
+pub fn run(
+    gmr: &CellGmr,
+    physics: CellConfig,
+    start: &Misalignment,
+    adjust: impl FnOnce(&mut InsertionSettings),
+    log: Option<&Path>,
+) -> std::io::Result<CellTrial> {
+    let robot = VirtualFanuc::new(Config::default());
+    let home = robot.flange();
+    let sensor_in_flange = Layout::sensor_on_flange(SENSOR_OFFSET);
+    let length = physics.geometry.peg_length;
+    let tip_home = home * sensor_in_flange * Translation3::new(0.0, 0.0, -length);
+    let layout = Layout {
+        hole_in_world: tip_home * start.tip_in_hole(APPROACH).inverse(),
+        sensor_in_flange,
+    };
+    let cycle = robot.config().cycle;
+    let mut hook = PhysicsHook::new(physics, layout, &home, cycle.as_secs_f64());
+    hook.settle(0.2);
+    let cell = hook.cell();
+    let load = hook.load();
+    let mut robot = robot;
+    robot.set_hook(move |c| hook.on_cycle(c));
+    let server = Server::spawn(
+        SocketAddr::from(([127, 0, 0, 1], 0)),
+        Clock::LOCK_STEP,
+        robot,
+    )?;
+
+    let clock = SimClock::default();
+    let sensor = VirtualMini45::new(Mini45Config::default(), Box::new(load))
+        .ok_or_else(|| std::io::Error::other("singular calibration"))?;
+    let bus = LoopbackBus::new(sensor, clock.clone());
+    let mut session = Session::open(bus, clock, Mini45Config::default().base_id, 2_000)
+        .map_err(|e| std::io::Error::other(format!("virtual Mini45: {e:?}")))?;
+    session
+        .take_bias(32)
+        .map_err(|e| std::io::Error::other(format!("bias: {e:?}")))?;
+    let mut sensor = PollOnDemand::new(session);
+
+    let mut client = Client::bind(ClientConfig {
+        robot: server.local_addr(),
+        local: SocketAddr::from(([127, 0, 0, 1], 0)),
+        cycle,
+        // Lock-step: a status comes when the physics has run the cycle, which on a
+        // loaded machine can take longer than a real cycle.
+        status_timeout: Duration::from_secs(2),
+        ..ClientConfig::default()
+    })?;
+    client
+        .fetch_limits()
+        .map_err(|e| std::io::Error::other(format!("limit tables: {e}")))?;
+    let mut settings = InsertionSettings::paper(sensor_in_flange, length, APPROACH, &home);
+    adjust(&mut settings);
+    let report = run_trial(
+        &mut client,
+        &mut sensor,
+        |flange| Insertion::new(gmr.clone(), settings, flange),
+        "insertion",
+        log,
+    );
+    let true_depth = cell
+        .lock()
+        .unwrap_or_else(|e| e.into_inner())
+        .insertion_depth();
+    drop(server);
+    Ok(CellTrial { report, true_depth })
+}
+
+/// The misalignment of trial `index` of a condition seeded `seed`.
+pub fn misalignment(seed: u64, index: u64, offset: f64, tilt: f64) -> Misalignment {
+    let mut rng = StdRng::seed_from_u64(seed.wrapping_mul(1_000_003).wrapping_add(index));
+    Misalignment::draw(offset, tilt, &mut rng)
+}
+
+/// One row of a Table I-style report: how a controller did over a set of trials.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Summary {
+    pub trials: usize,
+    pub successes: usize,
+    /// Mean trial time of the successes, s.
+    pub cycle_time: f64,
+    /// Mean over the successes of each trial's mean contact |F| (N) and |M| (N·m).
+    pub contact_force: f64,
+    pub contact_torque: f64,
+    /// Largest |F| in any trial, N.
+    pub peak_force: f64,
+    /// How the others ended: "jam", "timeout", "abort: <reason kind>", with counts.
+    pub failures: std::collections::BTreeMap<String, usize>,
+}
+
+impl Summary {
+    pub fn of(trials: &[CellTrial]) -> Self {
+        let mut s = Summary {
+            trials: trials.len(),
+            ..Summary::default()
+        };
+        for t in trials {
+            let r = &t.report;
+            s.peak_force = s.peak_force.max(r.contact.peak_force);
+            match &r.outcome {
+                host::controller::Outcome::Success => {
+                    s.successes += 1;
+                    s.cycle_time += r.duration;
+                    s.contact_force += r.contact.mean_force();
+                    s.contact_torque += r.contact.mean_torque();
+                }
+                other => {
+                    let key = match other {
+                        host::controller::Outcome::Abort(reason) => {
+                            format!("abort ({})", reason.kind())
+                        }
+                        o => o.name().to_string(),
+                    };
+                    *s.failures.entry(key).or_default() += 1;
+                }
+            }
+        }
+        let n = s.successes.max(1) as f64;
+        s.cycle_time /= n;
+        s.contact_force /= n;
+        s.contact_torque /= n;
+        s
+    }
+
+    /// Success rate, %.
+    pub fn success_rate(&self) -> f64 {
+        100.0 * self.successes as f64 / self.trials.max(1) as f64
+    }
+
+    /// The failures as one short phrase ("3 jam, 1 abort (force)").
+    pub fn failure_text(&self) -> String {
+        if self.failures.is_empty() {
+            return "–".into();
+        }
+        self.failures
+            .iter()
+            .map(|(k, n)| format!("{n} {k}"))
+            .collect::<Vec<_>>()
+            .join(", ")
+    }
+}

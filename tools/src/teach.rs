@@ -69,6 +69,8 @@ pub struct Taught {
     pub model_path: PathBuf,
     /// Theorem 1 holds for it.
     pub stable: bool,
+    /// The learned mixture (projected onto Theorem 1's structure), as written.
+    pub mixture: Vec<shared::gmr::JointGaussian>,
     /// The samples the mixture was fitted to (SI, tip frame), for baselines.
     pub samples: Vec<Sample>,
     /// Held-out prediction errors.
@@ -240,7 +242,7 @@ pub fn teach(args: &TeachOptions) -> Result<Taught, Error> {
     );
     let model = ModelFile::new(
         format!("{provenance}, projected onto Theorem 1's structure"),
-        structured,
+        structured.clone(),
     );
     let path = args.out.join("model.json");
     model.save(&path)?;
@@ -270,6 +272,7 @@ pub fn teach(args: &TeachOptions) -> Result<Taught, Error> {
         gmr,
         model_path: path,
         stable: stability.holds(),
+        mixture: structured,
         samples,
         held_out: errors,
     })

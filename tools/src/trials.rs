@@ -7,7 +7,10 @@ use std::net::SocketAddr;
 use std::path::Path;
 use std::time::Duration;
 
-use host::controller::{Insertion, InsertionSettings, PollOnDemand, TrialReport, run_trial};
+use host::controller::{
+    Insertion, InsertionSettings, PollOnDemand, SensorFault, SensorSample, TrialReport,
+    WrenchSource, run_trial,
+};
 use host::stream_motion::{Client, ClientConfig};
 use nalgebra::{Isometry3, Translation3, UnitQuaternion};
 use rand::rngs::StdRng;
@@ -64,12 +67,54 @@ impl Misalignment {
     }
 }
 
-/// A trial's result with what the physics saw.
+/// A trial's result with what the physics and the robot saw.
 #[derive(Clone, Debug)]
 pub struct CellTrial {
     pub report: TrialReport,
     /// The true depth of the tip below the top face at the end, m.
     pub true_depth: f64,
+    /// Motion commands the virtual FANUC received.
+    pub robot_commands: u64,
+}
+
+/// Sensor samples as the controller receives them: `(cycle, sample) → sample`.
+pub type SampleFilter =
+    Box<dyn FnMut(u64, Result<SensorSample, SensorFault>) -> Result<SensorSample, SensorFault>>;
+
+/// Faults to inject into a trial (none by default).
+#[derive(Default)]
+pub struct Injection {
+    /// Changes what the controller receives from the sensor.
+    pub sensor: Option<SampleFilter>,
+    /// The virtual FANUC goes away (its socket closes) before this cycle's sample.
+    pub link_lost_at: Option<u64>,
+}
+
+/// The controller's sensor with the injected faults applied.
+struct Injected<S> {
+    inner: S,
+    cycle: u64,
+    injection: Injection,
+    server: Option<Server>,
+    robot_commands: u64,
+}
+
+impl<S: WrenchSource> WrenchSource for Injected<S> {
+    fn newest(&mut self) -> Result<SensorSample, SensorFault> {
+        if self.injection.link_lost_at == Some(self.cycle)
+            && let Some(server) = self.server.take()
+        {
+            self.robot_commands = server.robot().stats().commands;
+            drop(server);
+        }
+        let sample = self.inner.newest();
+        let k = self.cycle;
+        self.cycle += 1;
+        match self.injection.sensor.as_mut() {
+            Some(filter) => filter(k, sample),
+            None => sample,
+        }
+    }
 }
 
 /// Runs one insertion with `gmr` in the physics `physics`, from `start`.
@@ -80,6 +125,7 @@ pub fn run(
     start: &Misalignment,
     adjust: impl FnOnce(&mut InsertionSettings),
     log: Option<&Path>,
+    injection: Injection,
 ) -> std::io::Result<CellTrial> {
     let robot = VirtualFanuc::new(Config::default());
     let home = robot.flange();
@@ -102,6 +148,7 @@ pub fn run(
         Clock::LOCK_STEP,
         robot,
     )?;
+    let server_addr = server.local_addr();
 
     let clock = SimClock::default();
     let sensor = VirtualMini45::new(Mini45Config::default(), Box::new(load))
@@ -112,10 +159,9 @@ pub fn run(
     session
         .take_bias(32)
         .map_err(|e| std::io::Error::other(format!("bias: {e:?}")))?;
-    let mut sensor = PollOnDemand::new(session);
 
     let mut client = Client::bind(ClientConfig {
-        robot: server.local_addr(),
+        robot: server_addr,
         local: SocketAddr::from(([127, 0, 0, 1], 0)),
         cycle,
         // Lock-step: a status comes when the physics has run the cycle, which on a
@@ -128,6 +174,13 @@ pub fn run(
         .map_err(|e| std::io::Error::other(format!("limit tables: {e}")))?;
     let mut settings = InsertionSettings::paper(sensor_in_flange, length, APPROACH, &home);
     adjust(&mut settings);
+    let mut sensor = Injected {
+        inner: PollOnDemand::new(session),
+        cycle: 0,
+        injection,
+        server: Some(server),
+        robot_commands: 0,
+    };
     let report = run_trial(
         &mut client,
         &mut sensor,
@@ -139,8 +192,15 @@ pub fn run(
         .lock()
         .unwrap_or_else(|e| e.into_inner())
         .insertion_depth();
-    drop(server);
-    Ok(CellTrial { report, true_depth })
+    let robot_commands = match sensor.server.take() {
+        Some(server) => server.robot().stats().commands,
+        None => sensor.robot_commands,
+    };
+    Ok(CellTrial {
+        report,
+        true_depth,
+        robot_commands,
+    })
 }
 
 /// The misalignment of trial `index` of a condition seeded `seed`.

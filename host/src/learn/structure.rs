@@ -82,6 +82,80 @@ pub fn theorem1_structure(mixture: &[JointGaussian]) -> Result<Vec<JointGaussian
         .collect()
 }
 
+/// The largest admittance the robot's loop tolerates: with a loop delay `τ` (command
+/// buffer, servo latency and lag) against a stiffness `k`, the loop `ẋ = −A k x(t − τ)`
+/// stays free of oscillation while `A k τ ≤ 1/e`. Theorem 1 has no delay in it; this
+/// is the margin it leaves out (docs/controller.md).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct AdmittanceCap {
+    /// Largest gain of `(F_x, F_y) → (v_x, v_y)`, m/s per N.
+    pub linear: f64,
+    /// Largest gain of `(M_x, M_y) → (ω_x, ω_y)`, rad/s per N·m.
+    pub angular: f64,
+}
+
+impl AdmittanceCap {
+    /// The cap for a loop delay `delay` s against lateral stiffness `lateral` N/m and
+    /// tilt stiffness `tilt` N·m/rad, at a loop gain of `margin` (≤ 1/e: no overshoot).
+    pub fn for_loop(delay: f64, lateral: f64, tilt: f64, margin: f64) -> Self {
+        Self {
+            linear: margin / (lateral * delay),
+            angular: margin / (tilt * delay),
+        }
+    }
+}
+
+/// Each component's admittance scaled down, as a whole, until its lateral and tilt
+/// blocks are within `cap` (spectral norms); components already within are unchanged.
+/// A uniform scale keeps what [`theorem1_structure`] made (no `F_z`, `M_z` columns, a
+/// yielding block, zero preload), so Theorem 1 still holds. The responsibilities and
+/// the residual covariance are kept.
+pub fn cap_admittance(
+    mixture: &[JointGaussian],
+    cap: &AdmittanceCap,
+) -> Result<Vec<JointGaussian>, FitError> {
+    mixture
+        .iter()
+        .enumerate()
+        .map(|(k, g)| {
+            let cov = SMatrix::<f64, 10, 10>::from_fn(|r, c| g.covariance[r][c]);
+            let sigma_w: Matrix6<f64> = cov.fixed_view::<6, 6>(0, 0).into_owned();
+            let sigma_vw = cov
+                .fixed_view::<VELOCITY_DIM, WRENCH_DIM>(WRENCH_DIM, 0)
+                .into_owned();
+            let sigma_v: Matrix4<f64> = cov
+                .fixed_view::<VELOCITY_DIM, VELOCITY_DIM>(WRENCH_DIM, WRENCH_DIM)
+                .into_owned();
+            let chol =
+                Cholesky::new(sigma_w).ok_or(FitError::NotPositiveDefinite { component: k })?;
+            let gain = chol.solve(&sigma_vw.transpose()).transpose(); // Σ_ẋw Σ_w⁻¹
+            let residual = sigma_v - gain * sigma_vw.transpose();
+            let residual = (residual + residual.transpose()) * 0.5;
+            let norm = |r: usize, c: usize| {
+                gain.fixed_view::<2, 2>(r, c)
+                    .into_owned()
+                    .norm_squared()
+                    .sqrt()
+            };
+            // The Frobenius norm bounds the spectral norm from above: a safe cap.
+            let scale = 1f64
+                .min(cap.linear / norm(0, 0).max(f64::MIN_POSITIVE))
+                .min(cap.angular / norm(2, 3).max(f64::MIN_POSITIVE));
+            let mean_w: [f64; WRENCH_DIM] = core::array::from_fn(|j| g.mean[j]);
+            let mean_v: [f64; VELOCITY_DIM] =
+                core::array::from_fn(|j| g.mean[WRENCH_DIM + j] * scale);
+            Ok(JointGaussian::from_admittance(
+                g.weight,
+                mean_w,
+                &sigma_w,
+                &(gain * scale),
+                mean_v,
+                &residual,
+            ))
+        })
+        .collect()
+}
+
 /// `A` with the negative eigenvalues of its symmetric part clipped to zero, its skew
 /// part kept.
 fn yielding(a: &SMatrix<f64, VELOCITY_DIM, KEPT>) -> SMatrix<f64, VELOCITY_DIM, KEPT> {
@@ -184,5 +258,43 @@ mod tests {
         assert!(report.holds(), "{report:?}");
         let a = after.component(0).unwrap().admittance();
         assert!(a[(0, 0)] >= -1e-7 && a[(1, 2)].abs() < 1e-7, "{a}");
+    }
+
+    #[test]
+    fn a_capped_mixture_stays_within_the_cap_and_keeps_theorem_1() {
+        let g = damper(false, 0.0);
+        let structured = theorem1_structure(&[g]).expect("projects");
+        let cap = AdmittanceCap {
+            linear: 1e-3,
+            angular: 0.1,
+        };
+        let capped = cap_admittance(&structured, &cap).expect("caps");
+        let gmr = CellGmr::compile(&capped).expect("compiles");
+        let a = gmr.component(0).expect("one component").admittance();
+        // The lateral block (2e-3 on the diagonal) is scaled to the cap, all else alike.
+        let lateral = a.fixed_view::<2, 2>(0, 0).norm();
+        assert!(lateral <= 1e-3 * 1.0001, "lateral gain {lateral}");
+        let before = CellGmr::compile(&structured).expect("compiles");
+        let a0 = before.component(0).expect("one component").admittance();
+        let scale = a[(0, 0)] / a0[(0, 0)];
+        for (x, y) in a.iter().zip(a0.iter()) {
+            assert!(
+                (x - scale * y).abs() <= 1e-6 * y.abs().max(1e-9),
+                "{x} vs {y}·{scale}"
+            );
+        }
+        assert!(gmr.component(0).expect("one").preload().norm() < 1e-9);
+        // A cap the damper is already within changes nothing.
+        let loose = AdmittanceCap {
+            linear: 1.0,
+            angular: 10.0,
+        };
+        let same = cap_admittance(&structured, &loose).expect("caps");
+        let a1 = CellGmr::compile(&same)
+            .expect("compiles")
+            .component(0)
+            .expect("one")
+            .admittance();
+        assert!((a1 - a0).norm() <= 1e-6 * a0.norm());
     }
 }

@@ -11,6 +11,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
 
 use clap::Parser;
+use host::learn::structure::{AdmittanceCap, cap_admittance};
 use host::model::ModelFile;
 use indicatif::{ProgressBar, ProgressStyle};
 use nalgebra::{Matrix4, Matrix6, SMatrix};
@@ -131,8 +132,9 @@ fn run_condition(
                             condition.offset_mm * 1e-3,
                             condition.tilt_deg.to_radians(),
                         );
-                        let trial = trials::run(gmr, trial_cell(), &m, |_| {}, None)
-                            .map_err(|e| e.to_string());
+                        let trial =
+                            trials::run(gmr, trial_cell(), &m, |_| {}, None, Default::default())
+                                .map_err(|e| e.to_string());
                         bar.inc(1);
                         done.push((k, trial));
                     }
@@ -149,6 +151,26 @@ fn run_condition(
         .into_iter()
         .map(|(k, r)| r.map_err(|e| format!("trial {k}: {e}").into()))
         .collect()
+}
+
+/// Writes a model file and compiles it, refusing one that fails Theorem 1.
+fn save(
+    path: &std::path::Path,
+    provenance: &str,
+    mixture: Vec<JointGaussian>,
+) -> Result<CellGmr, Error> {
+    let model = ModelFile::new(provenance, mixture);
+    model.save(path)?;
+    let gmr = model.compile(path)?;
+    let (report, _) = host::report::stability(
+        &gmr,
+        &shared::admittance::FeedLaw::default(),
+        &host::report::StabilitySettings::default(),
+    );
+    if !report.holds() {
+        return Err(format!("{}: fails Theorem 1", path.display()).into());
+    }
+    Ok(gmr)
 }
 
 fn main() -> ExitCode {
@@ -174,25 +196,52 @@ fn run(args: Args) -> Result<ExitCode, Error> {
     if !taught.stable {
         return Err("the learned model fails Theorem 1: refusing to run it".into());
     }
-    let (_, single) = fit_structured(&taught.samples, 1, teach_options.reg_covar, args.seed)?;
-    let single_path = args.out.join("model-single.json");
-    let single_model = ModelFile::new(
-        "one component fitted to the same samples: the best constant admittance",
-        single,
+    // The robot's loop delay and the mount's stiffness bound the admittance it can run
+    // (`AdmittanceCap`); the learned model is run as learned and within that bound.
+    let cell = trial_cell();
+    let cycle = 0.008;
+    let delay = 3.0 * cycle // the command buffer's start depth
+        + cell.servo.latency
+        + 2.0 / (std::f64::consts::TAU * cell.servo.bandwidth_hz) // servo lag
+        + cycle / 2.0; // the sample is taken at the end of a cycle
+    let cap = AdmittanceCap::for_loop(delay, cell.joint.lateral, cell.joint.tilt, 0.3);
+    println!(
+        "\nloop delay {:.0} ms against {:.0} N/m and {:.0} N·m/rad: admittance cap {:.2} mm/s/N, {:.2} °/s/N·m",
+        delay * 1e3,
+        cell.joint.lateral,
+        cell.joint.tilt,
+        cap.linear * 1e3,
+        cap.angular.to_degrees()
     );
-    single_model.save(&single_path)?;
+    let (_, single) = fit_structured(&taught.samples, 1, teach_options.reg_covar, args.seed)?;
+    let single = cap_admittance(&single, &cap)?;
+    let capped = cap_admittance(&taught.mixture, &cap)?;
+    let single_model = save(
+        &args.out.join("model-single.json"),
+        "one component fitted to the same samples, within the loop's admittance cap: the best constant admittance",
+        single,
+    )?;
+    let capped_model = save(
+        &args.out.join("model-capped.json"),
+        "the learned model within the loop's admittance cap",
+        capped,
+    )?;
     let controllers = [
         Controller {
             name: "feed only",
             gmr: feed_only()?,
         },
         Controller {
-            name: "constant admittance (K = 1)",
-            gmr: single_model.compile(&single_path)?,
+            name: "constant admittance (K = 1, capped)",
+            gmr: single_model,
         },
         Controller {
-            name: "learned GMR (K = 15)",
+            name: "learned GMR (K = 15), as learned",
             gmr: taught.gmr.clone(),
+        },
+        Controller {
+            name: "learned GMR (K = 15), capped",
+            gmr: capped_model,
         },
     ];
     let teach_time = started.elapsed().as_secs_f64();

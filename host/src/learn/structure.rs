@@ -262,7 +262,8 @@ mod tests {
 
     #[test]
     fn a_capped_mixture_stays_within_the_cap_and_keeps_theorem_1() {
-        let g = damper(false, 0.0);
+        let mut g = damper(false, 0.0);
+        g.weight = 1.0;
         let structured = theorem1_structure(&[g]).expect("projects");
         let cap = AdmittanceCap {
             linear: 1e-3,

@@ -12,7 +12,7 @@
 
 use nalgebra::{Isometry3, Point3, Vector3};
 
-use super::geometry::{Geometry, Profile, hole_sdf, peg_sdf};
+use super::geometry::{Geometry, Profile, Solid, hole_sdf, peg_sdf, signed_distance};
 
 const SAMPLES: usize = 16;
 const REFINE_ITERATIONS: usize = 30;
@@ -33,7 +33,8 @@ const TRACK_STEP: f64 = 0.005;
 #[derive(Clone, Debug, Default)]
 pub struct Tracker {
     next_scan: Vec<f64>,
-    tracked: Vec<Vec<f64>>,
+    /// Per edge, the contacts' angles with their cosines and sines.
+    tracked: Vec<Vec<(f64, (f64, f64))>>,
     /// Scratch for the re-found contacts (kept to avoid an allocation per substep).
     found: Vec<Contact>,
 }
@@ -64,6 +65,8 @@ pub struct Contact {
     pub normal: Vector3<f64>,
     /// Penetration depth (m, > 0).
     pub depth: f64,
+    /// `(cos, sin)` of `angle`, kept so that re-finding the contact needs no `sin_cos`.
+    unit: (f64, f64),
 }
 
 #[derive(Clone, Copy, Debug)]
@@ -151,13 +154,36 @@ impl ContactModel {
 
     /// Signed distance of a world point to the hole's material (negative inside).
     pub fn hole_distance(&self, p: &Vector3<f64>) -> f64 {
-        hole_sdf(&self.geometry, &self.hole, p, &|| [Vector3::zeros(); 2]).0
+        signed_distance(&self.geometry, Solid::Hole, &self.hole, p, &|| {
+            [Vector3::zeros(); 2]
+        })
     }
 
     /// Depth, point and normal of `edge` at `angle` for the peg at `pose`.
     fn probe(&self, edge: &EdgeCircle, angle: f64, pose: &Isometry3<f64>) -> Contact {
         let (s, c) = angle.sin_cos();
         self.probe_at(edge, angle, c, s, pose)
+    }
+
+    /// [`Self::probe`]'s depth alone (no normal: what the searches compare).
+    fn depth(&self, edge: &EdgeCircle, angle: f64, pose: &Isometry3<f64>) -> f64 {
+        let (s, c) = angle.sin_cos();
+        self.depth_at(edge, c, s, pose)
+    }
+
+    /// [`Self::depth`] with the angle's cosine and sine given.
+    fn depth_at(&self, edge: &EdgeCircle, c: f64, s: f64, pose: &Isometry3<f64>) -> f64 {
+        let local = Point3::new(edge.radius * c, edge.radius * s, edge.z);
+        let faces = || edge_faces(edge, c, s);
+        if edge.on_peg {
+            let hint = || faces().map(|f| pose.rotation * f);
+            let p = pose * local;
+            -signed_distance(&self.geometry, Solid::Hole, &self.hole, &p.coords, &hint)
+        } else {
+            let in_peg = pose.inverse_transform_point(&local);
+            let hint = || faces().map(|f| pose.rotation.inverse() * f);
+            -signed_distance(&self.geometry, Solid::Peg, &self.peg, &in_peg.coords, &hint)
+        }
     }
 
     /// [`Self::probe`] with the angle's cosine and sine given (the scan's table).
@@ -170,9 +196,7 @@ impl ContactModel {
         pose: &Isometry3<f64>,
     ) -> Contact {
         let local = Point3::new(edge.radius * c, edge.radius * s, edge.z);
-        let radial = Vector3::new(c, s, 0.0);
-        // The edge's own faces, wanted only inside the other body's corner zones.
-        let faces = || edge.faces.map(|(rho, z)| radial * rho + Vector3::z() * z);
+        let faces = || edge_faces(edge, c, s);
         if edge.on_peg {
             let p = pose * local;
             let hint = || faces().map(|f| pose.rotation * f);
@@ -183,6 +207,7 @@ impl ContactModel {
                 point: p.coords,
                 normal: n,
                 depth: -d,
+                unit: (c, s),
             }
         } else {
             let in_peg = pose.inverse_transform_point(&local);
@@ -194,6 +219,7 @@ impl ContactModel {
                 point: local.coords,
                 normal: -(pose.rotation * n),
                 depth: -d,
+                unit: (c, s),
             }
         }
     }
@@ -239,8 +265,8 @@ impl ContactModel {
                 let found = &mut tracker.found;
                 found.clear();
                 let mut lost = false;
-                for &angle in &tracker.tracked[k] {
-                    let c = self.follow(edge, angle, pose);
+                for &(angle, unit) in &tracker.tracked[k] {
+                    let c = self.follow(edge, angle, unit, pose);
                     if c.depth > 0.0 {
                         found.push(c)
                     } else {
@@ -253,7 +279,7 @@ impl ContactModel {
                 }
             }
             tracker.tracked[k].clear();
-            tracker.tracked[k].extend(out[first..].iter().map(|c| c.angle));
+            tracker.tracked[k].extend(out[first..].iter().map(|c| (c.angle, c.unit)));
         }
     }
 
@@ -264,7 +290,7 @@ impl ContactModel {
         let reach = edge.radius * step / 2.0;
         let depths: [f64; SAMPLES] = std::array::from_fn(|i| {
             let (c, s) = self.unit[i];
-            self.probe_at(edge, i as f64 * step, c, s, pose).depth
+            self.depth_at(edge, c, s, pose)
         });
         let mut gap = f64::INFINITY;
         if depths.iter().all(|d| *d < -reach) {
@@ -317,19 +343,25 @@ impl ContactModel {
     /// probes `TRACK_STEP` apart (exact for the locally quadratic depth of a smooth
     /// bump), falling back to a golden-section search of the window when the bump is
     /// not convex there or its peak has moved out of reach.
-    fn follow(&self, edge: &EdgeCircle, angle: f64, pose: &Isometry3<f64>) -> Contact {
+    /// `unit`: the angle's `(cos, sin)`, as the contact's probe computed them.
+    fn follow(
+        &self,
+        edge: &EdgeCircle,
+        angle: f64,
+        (c0, s0): (f64, f64),
+        pose: &Isometry3<f64>,
+    ) -> Contact {
         let h = TRACK_STEP;
-        // One sin_cos; the neighbours by the angle-addition formulas.
-        let (s0, c0) = angle.sin_cos();
+        // The neighbours by the angle-addition formulas: no sin_cos.
         let (sh, ch) = h.sin_cos();
         let (l, c, r) = (
-            self.probe_at(edge, angle - h, c0 * ch + s0 * sh, s0 * ch - c0 * sh, pose),
+            self.depth_at(edge, c0 * ch + s0 * sh, s0 * ch - c0 * sh, pose),
             self.probe_at(edge, angle, c0, s0, pose),
-            self.probe_at(edge, angle + h, c0 * ch - s0 * sh, s0 * ch + c0 * sh, pose),
+            self.depth_at(edge, c0 * ch - s0 * sh, s0 * ch + c0 * sh, pose),
         );
-        let curvature = l.depth - 2.0 * c.depth + r.depth;
+        let curvature = l - 2.0 * c.depth + r;
         if curvature < 0.0 {
-            let shift = 0.5 * h * (l.depth - r.depth) / curvature;
+            let shift = 0.5 * h * (l - r) / curvature;
             if shift.abs() <= 2.0 * h {
                 let v = self.probe(
                     edge,
@@ -362,21 +394,21 @@ impl ContactModel {
         const INV_PHI: f64 = 0.618_033_988_749_894_8;
         let mut x1 = b - INV_PHI * (b - a);
         let mut x2 = a + INV_PHI * (b - a);
-        let mut f1 = self.probe(edge, x1, pose).depth;
-        let mut f2 = self.probe(edge, x2, pose).depth;
+        let mut f1 = self.depth(edge, x1, pose);
+        let mut f2 = self.depth(edge, x2, pose);
         for _ in 0..iterations {
             if f1 > f2 {
                 b = x2;
                 x2 = x1;
                 f2 = f1;
                 x1 = b - INV_PHI * (b - a);
-                f1 = self.probe(edge, x1, pose).depth;
+                f1 = self.depth(edge, x1, pose);
             } else {
                 a = x1;
                 x1 = x2;
                 f1 = f2;
                 x2 = a + INV_PHI * (b - a);
-                f2 = self.probe(edge, x2, pose).depth;
+                f2 = self.depth(edge, x2, pose);
             }
         }
         let angle = (0.5 * (a + b)).rem_euclid(std::f64::consts::TAU);
@@ -391,50 +423,58 @@ impl ContactModel {
 /// by three points instead of one per sample (which would multiply the contact
 /// stiffness by the sample count and destabilise the integration).
 fn merge_runs(found: &mut [Contact], step: f64, out: &mut Vec<Contact>) {
-    if found.is_empty() {
+    let n = found.len();
+    if n <= 1 {
+        out.extend_from_slice(found); // one bump: its own deepest point
         return;
     }
     found.sort_by(|a, b| a.angle.total_cmp(&b.angle));
     // Start the runs after the largest gap, so a run across angle 0 stays whole.
-    let n = found.len();
     let gap_after = |i: usize| angle_gap(found[i].angle, found[(i + 1) % n].angle);
     let start = (0..n)
         .max_by(|&a, &b| gap_after(a).total_cmp(&gap_after(b)))
         .map_or(0, |i| (i + 1) % n);
-    let mut run: Vec<Contact> = Vec::new();
-    let flush = |run: &mut Vec<Contact>, out: &mut Vec<Contact>| {
-        if let Some(deepest) = run
-            .iter()
-            .copied()
-            .max_by(|a, b| a.depth.total_cmp(&b.depth))
-        {
-            if run.len() >= 4 {
-                // The run's own ends sit where the edge leaves the face, next to the
-                // other body's corner, where the nearest-feature normal is ambiguous:
-                // carry the run by the points just inside them.
-                let (a, b) = (run[1], run[run.len() - 2]);
-                out.push(a);
-                if deepest != a && deepest != b {
-                    out.push(deepest);
-                }
-                out.push(b);
-            } else {
-                out.push(deepest);
-            }
+    found.rotate_left(start);
+    // Now every run is a contiguous slice (no buffer, no allocation).
+    let mut begin = 0;
+    for k in 1..=n {
+        if k == n || angle_gap(found[k - 1].angle, found[k].angle) > 1.5 * step {
+            flush_run(&found[begin..k], out);
+            begin = k;
         }
-        run.clear();
-    };
-    for k in 0..n {
-        let c = found[(start + k) % n];
-        if run
-            .last()
-            .is_some_and(|last| angle_gap(last.angle, c.angle) > 1.5 * step)
-        {
-            flush(&mut run, out);
-        }
-        run.push(c);
     }
-    flush(&mut run, out);
+}
+
+/// One run's contacts (see [`merge_runs`]).
+fn flush_run(run: &[Contact], out: &mut Vec<Contact>) {
+    let Some(deepest) = run
+        .iter()
+        .copied()
+        .max_by(|a, b| a.depth.total_cmp(&b.depth))
+    else {
+        return;
+    };
+    if run.len() >= 4 {
+        // The run's own ends sit where the edge leaves the face, next to the
+        // other body's corner, where the nearest-feature normal is ambiguous:
+        // carry the run by the points just inside them.
+        let (a, b) = (run[1], run[run.len() - 2]);
+        out.push(a);
+        if deepest != a && deepest != b {
+            out.push(deepest);
+        }
+        out.push(b);
+    } else {
+        out.push(deepest);
+    }
+}
+
+/// The outward normals, in the owning body's frame, of the two faces meeting at `edge`
+/// where its angle has cosine `c` and sine `s`: wanted only inside the other body's
+/// corner zones.
+fn edge_faces(edge: &EdgeCircle, c: f64, s: f64) -> [Vector3<f64>; 2] {
+    let radial = Vector3::new(c, s, 0.0);
+    edge.faces.map(|(rho, z)| radial * rho + Vector3::z() * z)
 }
 
 /// The smaller angle between two angles on a circle.

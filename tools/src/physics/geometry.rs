@@ -89,6 +89,17 @@ struct Segment {
     normal: Vector2<f64>,
 }
 
+impl Segment {
+    /// The segment's point nearest to `q`.
+    fn foot(&self, q: Vector2<f64>) -> Vector2<f64> {
+        let t = ((q - self.start).dot(&self.along) * self.inv_len2).clamp(0.0, 1.0);
+        self.start + self.along * t
+    }
+}
+
+/// A segment's index and squared distance.
+type Candidate = (usize, f64);
+
 /// The nearest boundary point of a profile to a query, in 2-D.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Nearest {
@@ -131,27 +142,12 @@ impl Profile {
     /// corner of the solid within [`CORNER_ZONE`] of both of its faces, where which
     /// face is "nearest" says nothing about which one a contact came through.
     pub fn nearest_faces(&self, q: Vector2<f64>) -> (Nearest, Option<Nearest>) {
-        // Squared distances and foot points first; square roots for the two kept.
-        let (mut best, mut second) = (
-            (usize::MAX, f64::INFINITY, q),
-            (usize::MAX, f64::INFINITY, q),
-        );
-        for (i, seg) in self.segments.iter().enumerate() {
-            let t = ((q - seg.start).dot(&seg.along) * seg.inv_len2).clamp(0.0, 1.0);
-            let foot = seg.start + seg.along * t;
-            let d2 = (q - foot).norm_squared();
-            if d2 < best.1 {
-                second = best;
-                best = (i, d2, foot);
-            } else if d2 < second.1 {
-                second = (i, d2, foot);
-            }
-        }
-        let nearest = |(i, d2, foot): (usize, f64, Vector2<f64>)| {
+        let (best, second) = self.two_nearest(q);
+        let nearest = |(i, d2): Candidate| {
             let d = d2.sqrt();
             // On the boundary itself, take the segment's normal (right-hand side).
             let direction = if d > 1e-15 {
-                (q - foot) / d
+                (q - self.segments[i].foot(q)) / d
             } else {
                 self.segments[i].normal
             };
@@ -160,13 +156,47 @@ impl Profile {
                 direction,
             }
         };
-        let adjacent = best.0.abs_diff(second.0) == 1;
-        let both_close = second.1 <= CORNER_ZONE * CORNER_ZONE;
         (
             nearest(best),
-            (adjacent && both_close).then(|| nearest(second)),
+            in_corner_zone(best, second).then(|| nearest(second)),
         )
     }
+
+    /// The nearest and second-nearest segments by squared distance (square roots and
+    /// directions only for what is kept).
+    fn two_nearest(&self, q: Vector2<f64>) -> (Candidate, Candidate) {
+        let (mut best, mut second) = ((usize::MAX, f64::INFINITY), (usize::MAX, f64::INFINITY));
+        for (i, seg) in self.segments.iter().enumerate() {
+            let d2 = (q - seg.foot(q)).norm_squared();
+            if d2 < best.1 {
+                second = best;
+                best = (i, d2);
+            } else if d2 < second.1 {
+                second = (i, d2);
+            }
+        }
+        (best, second)
+    }
+
+    /// The signed distance alone (negative `inside`), as [`hole_sdf`] and [`peg_sdf`]
+    /// give it; `full` is called for it only inside a corner zone, where the normal
+    /// decides which face the distance is to.
+    fn signed_distance(&self, q: Vector2<f64>, inside: bool, full: impl FnOnce() -> f64) -> f64 {
+        let (best, second) = self.two_nearest(q);
+        if !inside {
+            best.1.sqrt()
+        } else if in_corner_zone(best, second) {
+            full()
+        } else {
+            -best.1.sqrt()
+        }
+    }
+}
+
+/// Whether the second-nearest face counts: next to the nearest, and both within
+/// [`CORNER_ZONE`].
+fn in_corner_zone(best: Candidate, second: Candidate) -> bool {
+    best.0.abs_diff(second.0) == 1 && second.1 <= CORNER_ZONE * CORNER_ZONE
 }
 
 /// Depth of the zone inside a convex corner where a point is near both faces: far
@@ -199,13 +229,18 @@ fn inside_normal(
 
 /// A point in a body's own frame as (ρ, z), with the unit radial direction.
 pub fn to_profile_coords(p: &Vector3<f64>) -> (Vector2<f64>, Vector3<f64>) {
-    let rho = (p.x * p.x + p.y * p.y).sqrt();
+    let rho = profile_point(p).x;
     let radial = if rho > 1e-15 {
         Vector3::new(p.x / rho, p.y / rho, 0.0)
     } else {
         Vector3::x()
     };
     (Vector2::new(rho, p.z), radial)
+}
+
+/// A point in a body's own frame as (ρ, z).
+fn profile_point(p: &Vector3<f64>) -> Vector2<f64> {
+    Vector2::new((p.x * p.x + p.y * p.y).sqrt(), p.z)
 }
 
 /// A (ρ, z) direction turned back into 3-D at the given radial direction.
@@ -224,17 +259,58 @@ pub fn hole_sdf(
 ) -> (f64, Vector3<f64>) {
     let (q, radial) = to_profile_coords(p);
     let (n, other) = hole.nearest_faces(q);
-    let big_r = geometry.hole_diameter / 2.0;
-    let c = geometry.hole_chamfer;
-    // Air: above the top face, or inside the cavity (under the chamfer or bore wall).
-    let wall = if q.y >= -c { big_r + c + q.y } else { big_r };
-    let in_air = q.y > 0.0 || (q.y > -geometry.hole_depth && q.x < wall);
-    if in_air {
+    if in_hole_air(geometry, q) {
         (n.distance, from_profile_direction(&n.direction, &radial))
     } else {
         let (d, normal) = inside_normal(n, other, &radial, hint);
         (-d, normal)
     }
+}
+
+/// Air: above the hole's top face, or inside its cavity (under the chamfer or bore
+/// wall), for a point in the hole's (ρ, z).
+fn in_hole_air(geometry: &Geometry, q: Vector2<f64>) -> bool {
+    let big_r = geometry.hole_diameter / 2.0;
+    let c = geometry.hole_chamfer;
+    let wall = if q.y >= -c { big_r + c + q.y } else { big_r };
+    q.y > 0.0 || (q.y > -geometry.hole_depth && q.x < wall)
+}
+
+/// Inside the peg's solid, for a point in the peg's (ρ, z).
+fn in_peg(geometry: &Geometry, q: Vector2<f64>) -> bool {
+    let r = geometry.peg_diameter / 2.0;
+    let cp = geometry.peg_chamfer;
+    let radius_here = if q.y < cp { r - cp + q.y } else { r };
+    q.y >= 0.0 && q.y <= geometry.peg_length && q.x <= radius_here
+}
+
+/// Which body a profile bounds.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Solid {
+    /// The hole's material (world frame).
+    Hole,
+    /// The peg (peg frame).
+    Peg,
+}
+
+/// [`hole_sdf`]'s or [`peg_sdf`]'s signed distance alone, without the normal (what
+/// the contact searches compare), for `profile` bounding `solid`.
+pub fn signed_distance(
+    geometry: &Geometry,
+    solid: Solid,
+    profile: &Profile,
+    p: &Vector3<f64>,
+    hint: &dyn Fn() -> [Vector3<f64>; 2],
+) -> f64 {
+    let q = profile_point(p);
+    let inside = match solid {
+        Solid::Hole => !in_hole_air(geometry, q),
+        Solid::Peg => in_peg(geometry, q),
+    };
+    profile.signed_distance(q, inside, || match solid {
+        Solid::Hole => hole_sdf(geometry, profile, p, hint).0,
+        Solid::Peg => peg_sdf(geometry, profile, p, hint).0,
+    })
 }
 
 /// Signed distance to the peg's solid (negative inside) and the outward unit
@@ -247,11 +323,7 @@ pub fn peg_sdf(
 ) -> (f64, Vector3<f64>) {
     let (q, radial) = to_profile_coords(p);
     let (n, other) = peg.nearest_faces(q);
-    let r = geometry.peg_diameter / 2.0;
-    let cp = geometry.peg_chamfer;
-    let radius_here = if q.y < cp { r - cp + q.y } else { r };
-    let inside = q.y >= 0.0 && q.y <= geometry.peg_length && q.x <= radius_here;
-    if inside {
+    if in_peg(geometry, q) {
         let (d, normal) = inside_normal(n, other, &radial, hint);
         (-d, normal)
     } else {

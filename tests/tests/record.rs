@@ -47,6 +47,7 @@ fn pegctl_record_logs_every_slot_from_the_virtual_hdd_on_a_pty() {
             verbose: false,
         },
         poses,
+        c3d: Default::default(),
         sync: None,
         trial: "pty".into(),
         dir: dir.clone(),

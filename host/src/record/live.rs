@@ -7,6 +7,10 @@
 //! append to the one [`LogWriter`] with their PC receive time. The trial ends when the
 //! HDD stream ends (end of file, `--slots`, idle timeout, device failure); the pose
 //! thread is waited for when its source is a regular file and otherwise left behind.
+//!
+//! A `.c3d` pose file holds marker positions instead: with the marker layout
+//! (`--marker`) each frame is fitted to a marker-body pose ([`super::c3d`]) before the
+//! HDD stream is read, and the poses are logged first, with no receive time.
 
 use std::io::{self, BufRead, BufReader};
 use std::path::{Path, PathBuf};
@@ -17,6 +21,7 @@ use std::time::{Duration, SystemTime, UNIX_EPOCH};
 use shared::frames::{Sensor, Tip, Transform};
 use shared::link::{Command, Message};
 
+use super::c3d::{self, LayoutMarker, MarkerLayout};
 use super::{Durability, Header, LogError, LogWriter, Placement, Record};
 use crate::hdd::{self, HddArgs, ReadLimits};
 use crate::learn::kinematics::MarkerBody;
@@ -30,9 +35,13 @@ pub struct RecordArgs {
     /// The HDD stream: the same options as `pegctl hdd`.
     #[command(flatten)]
     pub hdd: HddArgs,
-    /// Motion-capture poses: CSV with columns t,x,y,z,qw,qx,qy,qz (s, m) (`-`: stdin).
+    /// Motion-capture poses: CSV with columns t,x,y,z,qw,qx,qy,qz (s, m) (`-`: stdin),
+    /// or a C3D file of marker positions (name ending `.c3d`; needs `--marker`).
     #[arg(long)]
     pub poses: PathBuf,
+    /// The marker layout for C3D poses.
+    #[command(flatten)]
+    pub c3d: C3dArgs,
     /// Sync events seen by both clocks: CSV with columns mocap_time,sensor_time (s).
     /// Without it the clocks are fitted from the PC receive times.
     #[arg(long)]
@@ -52,6 +61,24 @@ pub struct RecordArgs {
     /// Free text stored in the header.
     #[arg(long, default_value = "recorded live by pegctl record")]
     pub provenance: String,
+}
+
+/// The marker layout for a C3D pose file.
+#[derive(clap::Args, Debug, Default)]
+pub struct C3dArgs {
+    /// A marker of the marker body in a C3D pose file: its label and its position in
+    /// the marker-body frame, NAME=x,y,z (m). Repeat for each (at least 3).
+    #[arg(long = "marker", value_parser = c3d::parse_marker)]
+    pub markers: Vec<LayoutMarker>,
+    /// Skip C3D frames whose rigid fit leaves a larger RMS marker residual, m.
+    #[arg(long)]
+    pub max_marker_rms: Option<f64>,
+}
+
+/// Whether a pose path names a C3D file (by its extension, any case).
+fn is_c3d(path: &Path) -> bool {
+    path.extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("c3d"))
 }
 
 /// What is wrong with a pose CSV.
@@ -283,6 +310,24 @@ pub fn run(args: RecordArgs) -> Result<ExitCode, Box<dyn std::error::Error>> {
         return Err(format!("{}: no such pose stream", args.poses.display()).into());
     }
     let sync = args.sync.as_deref().map(read_sync).transpose()?;
+    // A C3D file is read and fitted before anything is written: a bad one leaves no log.
+    let c3d_poses = if is_c3d(&args.poses) {
+        let layout = MarkerLayout::new(args.c3d.markers.clone())?;
+        if let Some(limit) = args.c3d.max_marker_rms
+            && !(limit.is_finite() && limit > 0.0)
+        {
+            return Err(format!("--max-marker-rms {limit}: give a positive length (m)").into());
+        }
+        Some(c3d::read_c3d(
+            &args.poses,
+            &layout,
+            args.c3d.max_marker_rms,
+        )?)
+    } else if !args.c3d.markers.is_empty() || args.c3d.max_marker_rms.is_some() {
+        return Err("--marker and --max-marker-rms are for C3D pose files (*.c3d)".into());
+    } else {
+        None
+    };
     std::fs::create_dir_all(&args.dir)?;
     let path = args.dir.join(format!("{}.log", args.trial));
     let sensor_to_tip = Transform::<Sensor, Tip>::along_z(-args.tip_below_sensor);
@@ -296,21 +341,45 @@ pub fn run(args: RecordArgs) -> Result<ExitCode, Box<dyn std::error::Error>> {
     for record in sync.into_iter().flatten() {
         writer.append(record)?;
     }
+    let (mut poses, mut rejected_lines) = (0, 0);
+    if let Some(c3d) = &c3d_poses {
+        // Not received live: no receive times. A skipped frame is kept as a rejected
+        // line whose number is the C3D frame number.
+        for fitted in &c3d.poses {
+            let [t, x, y, z, qw, qx, qy, qz] = fitted.pose;
+            writer.append(Record::Pose {
+                host_us: None,
+                mocap_time: t,
+                position: [x, y, z],
+                orientation: [qw, qx, qy, qz],
+            })?;
+        }
+        for (frame, reason) in &c3d.skipped {
+            writer.append(Record::RejectedPoseLine {
+                line: u64::from(*frame),
+                text: format!("C3D frame {frame}"),
+                reason: reason.to_string(),
+            })?;
+        }
+        poses = c3d.poses.len() as u64;
+        rejected_lines = c3d.skipped.len() as u64;
+        println!("{}", c3d.summary());
+    }
     let shared = Arc::new(Mutex::new(Shared {
         writer: Some(writer),
         error: None,
-        poses: 0,
-        rejected_lines: 0,
+        poses,
+        rejected_lines,
     }));
     let poses_are_finite = args.poses.is_file();
     // Opened on the pose thread: opening a FIFO waits for its writer.
-    let pose_thread = {
+    let pose_thread = c3d_poses.is_none().then(|| {
         let (shared, poses) = (Arc::clone(&shared), args.poses.clone());
         std::thread::spawn(move || match open_source(&poses) {
             Ok(source) => record_poses(source, &shared),
             Err(e) => eprintln!("pegctl record: {}: {e}; no poses recorded", poses.display()),
         })
-    };
+    });
 
     let limits = ReadLimits {
         slots: args.hdd.slots,
@@ -358,7 +427,10 @@ pub fn run(args: RecordArgs) -> Result<ExitCode, Box<dyn std::error::Error>> {
     };
     // A pose file is read to its end; a live pose stream goes on after the trial, and
     // only what arrived during it is kept.
-    if poses_are_finite && pose_thread.join().is_err() {
+    if poses_are_finite
+        && let Some(thread) = pose_thread
+        && thread.join().is_err()
+    {
         eprintln!("pegctl record: the pose reader failed");
     }
 
@@ -369,9 +441,11 @@ pub fn run(args: RecordArgs) -> Result<ExitCode, Box<dyn std::error::Error>> {
     }
     let writer = state.writer.take().ok_or("the log was closed twice")?;
     let records = writer.records();
+    let c3d_summary = c3d_poses.map(|c| format!("; {}", c.summary()));
     writer.finish(format!(
-        "HDD: {}poses: {poses} ({rejected_lines} lines rejected)",
-        report.summary()
+        "HDD: {}poses: {poses} ({rejected_lines} lines rejected){}",
+        report.summary(),
+        c3d_summary.unwrap_or_default()
     ))?;
     print!("{}", report.summary());
     println!(

@@ -10,6 +10,7 @@
 //! crash-safe: a writer killed mid-trial leaves every complete frame readable, and
 //! the reader resynchronises at the next `0x00` after a damaged one.
 
+pub mod c3d;
 mod export;
 mod live;
 mod log;

@@ -2,10 +2,13 @@
 //! format version and a checksum, written atomically.
 //!
 //! The file is JSON so a person can read it (and a model fitted elsewhere can be
-//! brought in): channel names and units, then the mixture in SI units; the checksum
-//! is CRC-32C over the postcard encoding of channels, units and mixture (canonical
-//! bytes, independent of JSON formatting), so an edited, truncated or half-written
-//! file never loads.
+//! brought in): channel names and units, the per-channel scaling (the factor that
+//! takes each channel's stored number to the SI unit named; 1 for our own models),
+//! then the mixture in those stored numbers; the checksum is CRC-32C over the
+//! postcard encoding of channels, units, scaling and mixture (canonical bytes,
+//! independent of JSON formatting), so an edited, truncated or half-written file
+//! never loads. Loading converts the mixture to SI. Version 2 files have no scaling
+//! (all 1) and their checksum covers channels, units and mixture.
 //!
 //! The compiled form (`.gmr`, [`CompiledModel`]) is what the evaluator loads without
 //! any linear algebra: a magic, a version, the postcard encoding of the compiled
@@ -22,8 +25,11 @@ use shared::gmr::{CellGmr, CompileError, JointGaussian};
 
 /// The `format` field of every model file.
 pub const FORMAT: &str = "pegctl-gmm";
-/// The version this build writes and reads (2: channel names and units).
-pub const VERSION: u32 = 2;
+/// The version this build writes (2: channel names and units; 3: per-channel
+/// scaling). It reads both.
+pub const VERSION: u32 = 3;
+/// The oldest version this build reads (no scaling: every channel stored in SI).
+pub const OLDEST_VERSION: u32 = 2;
 /// The joint channels, in the mixture's order.
 pub const CHANNELS: [&str; 10] = ["Fx", "Fy", "Fz", "Mx", "My", "Mz", "vx", "vy", "wx", "wy"];
 /// Their units.
@@ -44,11 +50,20 @@ pub struct ModelFile {
     /// The joint channels, in order: always [`CHANNELS`] (a file in another order is
     /// refused, not reinterpreted).
     pub channels: Vec<String>,
-    /// Their units: always [`UNITS`] (the mixture is in SI).
+    /// Their units: always [`UNITS`], the SI units the mixture is in once scaled.
     pub units: Vec<String>,
-    /// The joint mixture over `[F_x F_y F_z M_x M_y M_z v_x v_y ω_x ω_y]`.
+    /// Per channel, the factor that converts the stored number to the unit in
+    /// `units` (e.g. 0.001 for a velocity stored in mm/s): SI value = stored value ×
+    /// scale. Finite and positive; all 1 for models written here. Absent in version 2
+    /// files (all 1). [`ModelFile::load`] applies it and returns the model in SI
+    /// with every scale 1.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub scaling: Option<Vec<f64>>,
+    /// The joint mixture over `[F_x F_y F_z M_x M_y M_z v_x v_y ω_x ω_y]`, in the
+    /// stored numbers (`scaling` takes them to SI).
     pub mixture: Vec<JointGaussian>,
-    /// CRC-32C of the postcard encoding of channels, units and mixture, 8 hex digits.
+    /// CRC-32C of the postcard encoding of channels, units, scaling (when present) and
+    /// mixture, 8 hex digits.
     pub checksum: String,
 }
 
@@ -73,7 +88,7 @@ pub enum ModelError {
     },
     /// Another format or version.
     #[error(
-        "{path}: format {format:?} version {version}, this build reads {FORMAT:?} version {VERSION}"
+        "{path}: format {format:?} version {version}, this build reads {FORMAT:?} versions {OLDEST_VERSION} to {VERSION}"
     )]
     Version {
         /// The file.
@@ -108,6 +123,15 @@ pub enum ModelError {
         /// Its units.
         units: Vec<String>,
     },
+    /// The scaling is missing (version 3), present in a version 2 file, of the wrong
+    /// length, or holds a zero, negative or non-finite factor.
+    #[error("{path}: scaling: {reason}")]
+    Scaling {
+        /// The file.
+        path: String,
+        /// Why.
+        reason: String,
+    },
     /// A compiled model file that is not one, or of another version.
     #[error("{path}: not a compiled model of this version ({reason})")]
     Compiled {
@@ -126,10 +150,50 @@ pub enum ModelError {
     },
 }
 
-fn checksum(channels: &[String], units: &[String], mixture: &[JointGaussian]) -> String {
-    // These always serialise: postcard fails only on a full buffer.
-    let bytes = postcard::to_allocvec(&(channels, units, mixture)).unwrap_or_default();
+fn checksum(
+    channels: &[String],
+    units: &[String],
+    scaling: Option<&[f64]>,
+    mixture: &[JointGaussian],
+) -> String {
+    // These always serialise: postcard fails only on a full buffer. Without scaling
+    // (version 2) the bytes are those version 2 always covered.
+    let bytes = match scaling {
+        None => postcard::to_allocvec(&(channels, units, mixture)),
+        Some(scaling) => postcard::to_allocvec(&(channels, units, scaling, mixture)),
+    }
+    .unwrap_or_default();
     format!("{:08x}", CRC32C.checksum(&bytes))
+}
+
+/// SI value = stored × scale: means scale by `s_i`, covariances by `s_i s_j`.
+fn to_si(mixture: &[JointGaussian], scaling: &[f64]) -> Vec<JointGaussian> {
+    mixture
+        .iter()
+        .map(|g| JointGaussian {
+            weight: g.weight,
+            mean: std::array::from_fn(|i| g.mean[i] * scaling[i]),
+            covariance: std::array::from_fn(|i| {
+                std::array::from_fn(|j| g.covariance[i][j] * scaling[i] * scaling[j])
+            }),
+        })
+        .collect()
+}
+
+/// Why a scaling cannot be used, if it cannot.
+fn scaling_fault(scaling: &[f64]) -> Option<String> {
+    if scaling.len() != CHANNELS.len() {
+        return Some(format!(
+            "{} factors for {} channels",
+            scaling.len(),
+            CHANNELS.len()
+        ));
+    }
+    scaling
+        .iter()
+        .zip(CHANNELS)
+        .find(|(s, _)| !(s.is_finite() && **s > 0.0))
+        .map(|(s, c)| format!("channel {c}: factor {s} (a positive finite number is needed)"))
 }
 
 impl ModelFile {
@@ -137,26 +201,36 @@ impl ModelFile {
     pub fn new(provenance: impl Into<String>, mixture: Vec<JointGaussian>) -> Self {
         let channels: Vec<String> = CHANNELS.iter().map(|c| c.to_string()).collect();
         let units: Vec<String> = UNITS.iter().map(|u| u.to_string()).collect();
+        let scaling = vec![1.0; CHANNELS.len()];
         Self {
             format: FORMAT.into(),
             version: VERSION,
             provenance: provenance.into(),
-            checksum: checksum(&channels, &units, &mixture),
+            checksum: checksum(&channels, &units, Some(&scaling), &mixture),
             channels,
             units,
+            scaling: Some(scaling),
             mixture,
         }
     }
 
     /// Recomputes the checksum over what the file now holds: for a tool that fills the
-    /// fields itself (an import from another fitter); `load` still checks channels,
-    /// units and the mixture.
+    /// fields itself (an import from another fitter, e.g. with `scaling` for a mixture
+    /// fitted in mm/s and N·mm); `load` still checks channels, units, scaling and the
+    /// mixture.
     pub fn seal(mut self) -> Self {
-        self.checksum = checksum(&self.channels, &self.units, &self.mixture);
+        self.checksum = checksum(
+            &self.channels,
+            &self.units,
+            self.scaling.as_deref(),
+            &self.mixture,
+        );
         self
     }
 
-    /// Reads and verifies a model file.
+    /// Reads and verifies a model file, and converts its mixture to SI: the result is
+    /// the model as this build writes it (version 3, every scale 1, the checksum of
+    /// that content, which is the file's for a version 3 file with unit scales).
     pub fn load(path: &Path) -> Result<Self, ModelError> {
         let name = path.display().to_string();
         let text = std::fs::read_to_string(path).map_err(|source| ModelError::Io {
@@ -167,14 +241,28 @@ impl ModelFile {
             path: name.clone(),
             source,
         })?;
-        if file.format != FORMAT || file.version != VERSION {
+        if file.format != FORMAT || !(OLDEST_VERSION..=VERSION).contains(&file.version) {
             return Err(ModelError::Version {
                 path: name,
                 format: file.format,
                 version: file.version,
             });
         }
-        let expected = checksum(&file.channels, &file.units, &file.mixture);
+        let scaling_error = |reason: String| ModelError::Scaling {
+            path: name.clone(),
+            reason,
+        };
+        match (&file.scaling, file.version) {
+            (Some(_), 2) => return Err(scaling_error("version 2 files have none".into())),
+            (None, 3) => return Err(scaling_error("version 3 files must have it".into())),
+            _ => {}
+        }
+        let expected = checksum(
+            &file.channels,
+            &file.units,
+            file.scaling.as_deref(),
+            &file.mixture,
+        );
         if expected != file.checksum {
             return Err(ModelError::Checksum {
                 path: name,
@@ -189,7 +277,21 @@ impl ModelFile {
                 units: file.units,
             });
         }
-        Ok(file)
+        let scaling = file
+            .scaling
+            .clone()
+            .unwrap_or_else(|| vec![1.0; CHANNELS.len()]);
+        if let Some(reason) = scaling_fault(&scaling) {
+            return Err(scaling_error(reason));
+        }
+        // As this build would write it: SI, every scale 1, version 3, its checksum.
+        Ok(ModelFile {
+            mixture: to_si(&file.mixture, &scaling),
+            scaling: Some(vec![1.0; CHANNELS.len()]),
+            version: VERSION,
+            ..file
+        }
+        .seal())
     }
 
     /// Writes the file atomically: a temporary file in the same folder, synced, then

@@ -105,11 +105,11 @@ impl AdmittanceCap {
     }
 }
 
-/// Each component's admittance scaled down, as a whole, until its lateral and tilt
-/// blocks are within `cap` (spectral norms); components already within are unchanged.
-/// A uniform scale keeps what [`theorem1_structure`] made (no `F_z`, `M_z` columns, a
-/// yielding block, zero preload), so Theorem 1 still holds. The responsibilities and
-/// the residual covariance are kept.
+/// Each component's admittance scaled down until its lateral and tilt blocks are
+/// within `cap` (spectral norms); components already within are unchanged. The
+/// scaling is a diagonal congruence, so it keeps what [`theorem1_structure`] made (no
+/// `F_z`, `M_z` columns, a yielding block, zero preload) and Theorem 1 still holds. The
+/// responsibilities and the residual covariance are kept.
 pub fn cap_admittance(
     mixture: &[JointGaussian],
     cap: &AdmittanceCap,
@@ -138,18 +138,32 @@ pub fn cap_admittance(
                     .sqrt()
             };
             // The Frobenius norm bounds the spectral norm from above: a safe cap.
-            let scale = 1f64
-                .min(cap.linear / norm(0, 0).max(f64::MIN_POSITIVE))
-                .min(cap.angular / norm(2, 3).max(f64::MIN_POSITIVE));
+            let s_lin = 1f64.min(cap.linear / norm(0, 0).max(f64::MIN_POSITIVE));
+            let s_ang = 1f64.min(cap.angular / norm(2, 3).max(f64::MIN_POSITIVE));
+            // A' = S_v A S_w with S = diag(√s) on the matching rows (v_x, v_y | ω_x, ω_y)
+            // and columns (F_x, F_y | M_x, M_y): the lateral and tilt blocks scale by
+            // s_lin and s_ang, the couplings by √(s_lin s_ang), and the symmetric part
+            // of the 4×4 block is a congruence of the old one, so it still yields.
+            let row = [s_lin.sqrt(), s_lin.sqrt(), s_ang.sqrt(), s_ang.sqrt()];
+            let col = [
+                s_lin.sqrt(),
+                s_lin.sqrt(),
+                1.0,
+                s_ang.sqrt(),
+                s_ang.sqrt(),
+                1.0,
+            ];
+            let capped = SMatrix::<f64, VELOCITY_DIM, WRENCH_DIM>::from_fn(|r, c| {
+                gain[(r, c)] * row[r] * col[c]
+            });
             let mean_w: [f64; WRENCH_DIM] = core::array::from_fn(|j| g.mean[j]);
-            let mean_v: [f64; VELOCITY_DIM] =
-                core::array::from_fn(|j| g.mean[WRENCH_DIM + j] * scale);
+            let mean_v = capped * Vector6::from(mean_w); // zero preload, as before
             Ok(JointGaussian::from_admittance(
                 g.weight,
                 mean_w,
                 &sigma_w,
-                &(gain * scale),
-                mean_v,
+                &capped,
+                [mean_v[0], mean_v[1], mean_v[2], mean_v[3]],
                 &residual,
             ))
         })
@@ -272,19 +286,25 @@ mod tests {
         let capped = cap_admittance(&structured, &cap).expect("caps");
         let gmr = CellGmr::compile(&capped).expect("compiles");
         let a = gmr.component(0).expect("one component").admittance();
-        // The lateral block (2e-3 on the diagonal) is scaled to the cap, all else alike.
-        let lateral = a.fixed_view::<2, 2>(0, 0).norm();
-        assert!(lateral <= 1e-3 * 1.0001, "lateral gain {lateral}");
         let before = CellGmr::compile(&structured).expect("compiles");
         let a0 = before.component(0).expect("one component").admittance();
-        let scale = a[(0, 0)] / a0[(0, 0)];
-        for (x, y) in a.iter().zip(a0.iter()) {
-            assert!(
-                (x - scale * y).abs() <= 1e-6 * y.abs().max(1e-9),
-                "{x} vs {y}·{scale}"
-            );
-        }
+        // Lateral 2e-3 on the diagonal (Frobenius 2.83e-3), tilt 0.5 (0.707): each
+        // block scaled onto its cap, the v_x/M_y coupling by the geometric mean.
+        let (s_lin, s_ang) = (1e-3 / (2e-3 * 2f64.sqrt()), 0.1 / (0.5 * 2f64.sqrt()));
+        let close = |x: f32, y: f64| (f64::from(x) - y).abs() <= 1e-5 * y.abs() + 1e-9;
+        assert!(close(a[(0, 0)], s_lin * f64::from(a0[(0, 0)])));
+        assert!(close(a[(2, 3)], s_ang * f64::from(a0[(2, 3)])));
+        assert!(close(
+            a[(0, 4)],
+            (s_lin * s_ang).sqrt() * f64::from(a0[(0, 4)])
+        ));
         assert!(gmr.component(0).expect("one").preload().norm() < 1e-9);
+        let (report, _) = crate::report::stability(
+            &gmr,
+            &shared::admittance::FeedLaw::default(),
+            &crate::report::StabilitySettings::default(),
+        );
+        assert!(report.holds(), "Theorem 1 after the cap");
         // A cap the damper is already within changes nothing.
         let loose = AdmittanceCap {
             linear: 1.0,

@@ -37,6 +37,9 @@ struct Args {
     /// Trials run at once.
     #[arg(long, default_value_t = 2)]
     jobs: usize,
+    /// Loop gain `A k τ` the capped models are held to (≤ 1/e: no overshoot).
+    #[arg(long, default_value_t = 0.3)]
+    cap_margin: f64,
     /// Output folder.
     #[arg(long, default_value = "out/demo")]
     out: PathBuf,
@@ -204,7 +207,7 @@ fn run(args: Args) -> Result<ExitCode, Error> {
         + cell.servo.latency
         + 2.0 / (std::f64::consts::TAU * cell.servo.bandwidth_hz) // servo lag
         + cycle / 2.0; // the sample is taken at the end of a cycle
-    let cap = AdmittanceCap::for_loop(delay, cell.joint.lateral, cell.joint.tilt, 0.3);
+    let cap = AdmittanceCap::for_loop(delay, cell.joint.lateral, cell.joint.tilt, args.cap_margin);
     println!(
         "\nloop delay {:.0} ms against {:.0} N/m and {:.0} N·m/rad: admittance cap {:.2} mm/s/N, {:.2} °/s/N·m",
         delay * 1e3,

@@ -363,11 +363,7 @@ impl ContactModel {
         if curvature < 0.0 {
             let shift = 0.5 * h * (l - r) / curvature;
             if shift.abs() <= 2.0 * h {
-                let v = self.probe(
-                    edge,
-                    (angle + shift).rem_euclid(std::f64::consts::TAU),
-                    pose,
-                );
+                let v = self.probe(edge, wrap(angle + shift), pose);
                 return if v.depth >= c.depth { v } else { c };
             }
         } else if curvature.abs() < 1e-15 {
@@ -411,7 +407,7 @@ impl ContactModel {
                 f2 = self.depth(edge, x2, pose);
             }
         }
-        let angle = (0.5 * (a + b)).rem_euclid(std::f64::consts::TAU);
+        let angle = wrap(0.5 * (a + b));
         self.probe(edge, angle, pose)
     }
 }
@@ -477,8 +473,19 @@ fn edge_faces(edge: &EdgeCircle, c: f64, s: f64) -> [Vector3<f64>; 2] {
     edge.faces.map(|(rho, z)| radial * rho + Vector3::z() * z)
 }
 
+/// `x.rem_euclid(2π)` to the bit, without its `fmod` call for |x| < 2π (where `x % 2π`
+/// is `x` exactly): the angles here are all within a turn of [0, 2π).
+fn wrap(x: f64) -> f64 {
+    const TAU: f64 = std::f64::consts::TAU;
+    if x.abs() < TAU {
+        if x < 0.0 { x + TAU } else { x }
+    } else {
+        x.rem_euclid(TAU)
+    }
+}
+
 /// The smaller angle between two angles on a circle.
 pub fn angle_gap(a: f64, b: f64) -> f64 {
-    let d = (a - b).rem_euclid(std::f64::consts::TAU);
+    let d = wrap(a - b);
     d.min(std::f64::consts::TAU - d)
 }

@@ -165,17 +165,15 @@ impl Profile {
     /// The nearest and second-nearest segments by squared distance (square roots and
     /// directions only for what is kept).
     fn two_nearest(&self, q: Vector2<f64>) -> (Candidate, Candidate) {
-        let (mut best, mut second) = ((usize::MAX, f64::INFINITY), (usize::MAX, f64::INFINITY));
-        for (i, seg) in self.segments.iter().enumerate() {
-            let d2 = (q - seg.foot(q)).norm_squared();
-            if d2 < best.1 {
-                second = best;
-                best = (i, d2);
-            } else if d2 < second.1 {
-                second = (i, d2);
-            }
+        // The profiles have 3 or 4 segments: a fixed count lets the loop unroll.
+        let segments = self.segments.as_slice();
+        if let Ok(four) = <&[Segment; 4]>::try_from(segments) {
+            two_nearest(four.iter(), q)
+        } else if let Ok(three) = <&[Segment; 3]>::try_from(segments) {
+            two_nearest(three.iter(), q)
+        } else {
+            two_nearest(segments.iter(), q)
         }
-        (best, second)
     }
 
     /// The signed distance alone (negative `inside`), as [`hole_sdf`] and [`peg_sdf`]
@@ -191,6 +189,25 @@ impl Profile {
             -best.1.sqrt()
         }
     }
+}
+
+/// [`Profile::two_nearest`] over `segments`.
+#[inline(always)]
+fn two_nearest<'a>(
+    segments: impl Iterator<Item = &'a Segment>,
+    q: Vector2<f64>,
+) -> (Candidate, Candidate) {
+    let (mut best, mut second) = ((usize::MAX, f64::INFINITY), (usize::MAX, f64::INFINITY));
+    for (i, seg) in segments.enumerate() {
+        let d2 = (q - seg.foot(q)).norm_squared();
+        if d2 < best.1 {
+            second = best;
+            best = (i, d2);
+        } else if d2 < second.1 {
+            second = (i, d2);
+        }
+    }
+    (best, second)
 }
 
 /// Whether the second-nearest face counts: next to the nearest, and both within

@@ -85,7 +85,7 @@ pub fn theorem1_structure(mixture: &[JointGaussian]) -> Result<Vec<JointGaussian
 /// The largest admittance the robot's loop tolerates: with a loop delay `τ` (command
 /// buffer, servo latency and lag) against a stiffness `k`, the loop `ẋ = −A k x(t − τ)`
 /// stays free of oscillation while `A k τ ≤ 1/e`. Theorem 1 has no delay in it; this
-/// is the margin it leaves out (docs/controller.md).
+/// is the margin it leaves out (docs/controller.md). An infinite entry caps nothing.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct AdmittanceCap {
     /// Largest gain of `(F_x, F_y) → (v_x, v_y)`, m/s per N.
@@ -95,12 +95,17 @@ pub struct AdmittanceCap {
 }
 
 impl AdmittanceCap {
-    /// The cap for a loop delay `delay` s against lateral stiffness `lateral` N/m and
-    /// tilt stiffness `tilt` N·m/rad, at a loop gain of `margin` (≤ 1/e: no overshoot).
-    pub fn for_loop(delay: f64, lateral: f64, tilt: f64, margin: f64) -> Self {
+    /// The lateral cap for a loop delay `delay` s against the mount's lateral stiffness
+    /// `lateral` N/m, at a loop gain of `margin` (≤ 1/e: no overshoot). Tilt is not
+    /// capped: the moment at the tip comes from the contact geometry (`N·d` in
+    /// two-point contact) rather than from a spring the robot winds up, until the peg
+    /// is deep enough to be held, where the clearance's free play bounds any cycle.
+    /// Measured: capping tilt too, against the mount's tilt stiffness, left the tilt
+    /// uncorrected and most trials jammed (docs/controller.md).
+    pub fn lateral_for_loop(delay: f64, lateral: f64, margin: f64) -> Self {
         Self {
             linear: margin / (lateral * delay),
-            angular: margin / (tilt * delay),
+            angular: f64::INFINITY,
         }
     }
 }
@@ -109,7 +114,8 @@ impl AdmittanceCap {
 /// within `cap` (spectral norms); components already within are unchanged. The
 /// scaling is a diagonal congruence, so it keeps what [`theorem1_structure`] made (no
 /// `F_z`, `M_z` columns, a yielding block, zero preload) and Theorem 1 still holds. The
-/// responsibilities and the residual covariance are kept.
+/// responsibilities and the residual covariance are kept. Meant for a mixture
+/// [`theorem1_structure`] made: any `F_z` or `M_z` column is dropped.
 pub fn cap_admittance(
     mixture: &[JointGaussian],
     cap: &AdmittanceCap,
@@ -153,9 +159,16 @@ pub fn cap_admittance(
                 s_ang.sqrt(),
                 1.0,
             ];
-            let capped = SMatrix::<f64, VELOCITY_DIM, WRENCH_DIM>::from_fn(|r, c| {
-                gain[(r, c)] * row[r] * col[c]
+            let scaled = SMatrix::<f64, VELOCITY_DIM, KEPT>::from_fn(|r, c| {
+                gain[(r, KEPT_CHANNELS[c])] * row[r] * col[KEPT_CHANNELS[c]]
             });
+            // The congruence keeps the block yielding; the floor is re-applied at the
+            // new scale, for the same f32 reason as in `yielding`.
+            let scaled = yielding(&scaled);
+            let mut capped = SMatrix::<f64, VELOCITY_DIM, WRENCH_DIM>::zeros();
+            for (c, &channel) in KEPT_CHANNELS.iter().enumerate() {
+                capped.set_column(channel, &scaled.column(c));
+            }
             let mean_w: [f64; WRENCH_DIM] = core::array::from_fn(|j| g.mean[j]);
             let mean_v = capped * Vector6::from(mean_w); // zero preload, as before
             Ok(JointGaussian::from_admittance(
@@ -170,13 +183,17 @@ pub fn cap_admittance(
         .collect()
 }
 
-/// `A` with the negative eigenvalues of its symmetric part clipped to zero, its skew
-/// part kept.
+/// `A` with the eigenvalues of its symmetric part clipped to at least a millionth of
+/// the largest (its skew part kept): zero would do in exact arithmetic, but the cell's
+/// evaluator holds `A` in f32, whose rounding (~6e-8 relative) could then turn a zero
+/// eigenvalue negative and fail (15) at random.
 fn yielding(a: &SMatrix<f64, VELOCITY_DIM, KEPT>) -> SMatrix<f64, VELOCITY_DIM, KEPT> {
+    const FLOOR: f64 = 1e-6;
     let sym = (a + a.transpose()) * 0.5;
     let skew = (a - a.transpose()) * 0.5;
     let eigen = sym.symmetric_eigen();
-    let clipped = eigen.eigenvalues.map(|l| l.max(0.0));
+    let floor = FLOOR * eigen.eigenvalues.amax();
+    let clipped = eigen.eigenvalues.map(|l| l.max(floor));
     eigen.eigenvectors * Matrix4::from_diagonal(&clipped) * eigen.eigenvectors.transpose() + skew
 }
 

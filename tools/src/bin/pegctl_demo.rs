@@ -207,14 +207,12 @@ fn run(args: Args) -> Result<ExitCode, Error> {
         + cell.servo.latency
         + 2.0 / (std::f64::consts::TAU * cell.servo.bandwidth_hz) // servo lag
         + cycle / 2.0; // the sample is taken at the end of a cycle
-    let cap = AdmittanceCap::for_loop(delay, cell.joint.lateral, cell.joint.tilt, args.cap_margin);
+    let cap = AdmittanceCap::lateral_for_loop(delay, cell.joint.lateral, args.cap_margin);
     println!(
-        "\nloop delay {:.0} ms against {:.0} N/m and {:.0} N·m/rad: admittance cap {:.2} mm/s/N, {:.2} °/s/N·m",
+        "\nloop delay {:.0} ms against the mount's {:.0} N/m: lateral admittance cap {:.2} mm/s/N",
         delay * 1e3,
         cell.joint.lateral,
-        cell.joint.tilt,
         cap.linear * 1e3,
-        cap.angular.to_degrees()
     );
     let (_, single) = fit_structured(&taught.samples, 1, teach_options.reg_covar, args.seed)?;
     let single = cap_admittance(&single, &cap)?;

@@ -345,6 +345,24 @@ fn damaged_files_are_refused_or_read_never_a_panic_nor_a_nan_pose() {
         }
     }
     assert!(refused > 0);
+    // The trial's actual end field (two int16 words, low and high, after the name,
+    // the offset, the type, one dimension count and one dimension) before its start,
+    // or past what c3dio's arithmetic holds: refused with the reason.
+    let at = bytes
+        .windows(16)
+        .position(|w| w == b"ACTUAL_END_FIELD")
+        .expect("the fixture has it")
+        + 16
+        + 5;
+    assert_eq!([bytes[at], bytes[at + 1]], 140u16.to_le_bytes());
+    for (word, value, reason) in [(0, 50u16, "before"), (1, 2, "high word 2")] {
+        let mut damaged = bytes.clone();
+        damaged[at + 2 * word..at + 2 * word + 2].copy_from_slice(&value.to_le_bytes());
+        match c3d_poses(&damaged, "trial.c3d", &layout, None) {
+            Err(C3dError::Malformed { reason: r, .. }) => assert!(r.contains(reason), "{r}"),
+            other => panic!("not refused: {other:?}"),
+        }
+    }
     let not_c3d = c3d_poses(b"t,x,y,z\n1,2,3,4\n", "poses.c3d", &layout, None);
     assert!(matches!(not_c3d, Err(C3dError::Truncated { .. })));
     let mut csv = b"t,x,y,z,qw,qx,qy,qz\n".repeat(40);

@@ -7,10 +7,11 @@
 //! The result is the same `[t, x, y, z, qw, qx, qy, qz]` a pose CSV line gives: the
 //! marker body's origin (m) and orientation (its axes in the motion-capture frame).
 //!
-//! The file is parsed by `c3dio`. Its header is checked first (magic, block
-//! pointers, frame range, data size against the file's length), because `c3dio`
-//! indexes and allocates from those numbers unchecked; a file that still makes it
-//! panic is refused as malformed. A marker is invalid in a frame when its residual is
+//! The file is parsed by `c3dio`. Its header (magic, block pointers, frame range,
+//! data size against the file's length) and its parameter section (record
+//! structure, data sizes, the trial's actual start and end fields) are checked first,
+//! because `c3dio` indexes, allocates and subtracts with those numbers unchecked; a
+//! file that still makes it panic is refused as malformed. A marker is invalid in a frame when its residual is
 //! negative (the C3D convention) or a coordinate is not finite. A frame with fewer
 //! than 3 valid layout markers, with its valid markers (nearly) on a line, or whose
 //! fit leaves a larger RMS residual than the limit is skipped and counted, never
@@ -474,9 +475,21 @@ fn check_header(bytes: &[u8], path: &str) -> Result<HeaderFacts, C3dError> {
 /// field), then a group's description or a parameter's type, dimensions, data and
 /// description; a group id of 0 or the end of the bytes ends the list). It refuses
 /// what `c3dio` would compute unchecked: a name length or group id of −128 (its
-/// negation overflows) and data larger than the section (a product of dimensions that
-/// overflows or runs past the end), so `c3dio` never allocates from a wrapped size.
+/// negation overflows), data larger than the section (a product of dimensions that
+/// overflows or runs past the end), so `c3dio` never allocates from a wrapped size,
+/// and `TRIAL:ACTUAL_START_FIELD`/`ACTUAL_END_FIELD` it would combine with overflow
+/// (a high word above 1, or an end before the start).
 fn check_parameters(section: &[u8], big_endian: bool) -> Result<(), String> {
+    let int16 = |b: [u8; 2]| {
+        if big_endian {
+            u16::from_be_bytes(b)
+        } else {
+            u16::from_le_bytes(b)
+        }
+    };
+    let mut groups: Vec<(i8, &[u8])> = Vec::new();
+    // (group id, is the end field, low word, high word)
+    let mut fields: Vec<(i8, bool, u16, u16)> = Vec::new();
     let byte = |i: usize| {
         section
             .get(i)
@@ -493,13 +506,9 @@ fn check_parameters(section: &[u8], big_endian: bool) -> Result<(), String> {
             return Err(format!("record at byte {index} has a length or id of -128"));
         }
         let offset_at = index + 2 + usize::from(name_length.unsigned_abs());
-        let offset = [byte(offset_at)?, byte(offset_at + 1)?];
-        let offset = usize::from(if big_endian {
-            u16::from_be_bytes(offset)
-        } else {
-            u16::from_le_bytes(offset)
-        });
+        let offset = usize::from(int16([byte(offset_at)?, byte(offset_at + 1)?]));
         let body = offset_at + 2;
+        let name = &section[index + 2..offset_at];
         if group > 0 {
             let size = match byte(body)? as i8 {
                 -1 | 1 => 1,
@@ -517,12 +526,49 @@ fn check_parameters(section: &[u8], big_endian: bool) -> Result<(), String> {
                         format!("parameter at byte {index} is larger than the section")
                     })?;
             }
-            let end = body + 2 + dimensions + count * size;
+            let data = body + 2 + dimensions;
+            let end = data + count * size;
             byte(end)?; // the description's length
+            let field = name.to_ascii_uppercase();
+            if size == 2 && count == 2 {
+                let word = |i: usize| int16([section[data + 2 * i], section[data + 2 * i + 1]]);
+                match &field[..] {
+                    b"ACTUAL_START_FIELD" => fields.push((group, false, word(0), word(1))),
+                    b"ACTUAL_END_FIELD" => fields.push((group, true, word(0), word(1))),
+                    _ => {}
+                }
+            }
         } else {
             byte(body)?;
+            groups.push((group.saturating_abs(), name));
         }
         index = offset_at + offset;
+    }
+    let trial = groups
+        .iter()
+        .find(|(_, n)| *n == b"TRIAL")
+        .map(|(id, _)| *id);
+    let (mut start, mut end) = (None, None);
+    for &(_, is_end, low, high) in fields.iter().filter(|f| Some(f.0) == trial) {
+        let name = if is_end {
+            "ACTUAL_END_FIELD"
+        } else {
+            "ACTUAL_START_FIELD"
+        };
+        if high > 1 {
+            return Err(format!(
+                "TRIAL:{name} has high word {high} (past frame 131,070), which c3dio cannot read"
+            ));
+        }
+        let value = usize::from(low) + 65535 * usize::from(high);
+        *(if is_end { &mut end } else { &mut start }) = Some(value);
+    }
+    if let (Some(start), Some(end)) = (start, end)
+        && end < start
+    {
+        return Err(format!(
+            "TRIAL:ACTUAL_END_FIELD {end} before ACTUAL_START_FIELD {start}"
+        ));
     }
     Ok(())
 }

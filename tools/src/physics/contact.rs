@@ -356,18 +356,20 @@ impl ContactModel {
         let (sh, ch) = h.sin_cos();
         let (l, c, r) = (
             self.depth_at(edge, c0 * ch + s0 * sh, s0 * ch - c0 * sh, pose),
-            self.probe_at(edge, angle, c0, s0, pose),
+            self.depth_at(edge, c0, s0, pose),
             self.depth_at(edge, c0 * ch - s0 * sh, s0 * ch + c0 * sh, pose),
         );
-        let curvature = l - 2.0 * c.depth + r;
+        // The contact at the old angle, probed in full only when it is the answer.
+        let stay = || self.probe_at(edge, angle, c0, s0, pose);
+        let curvature = l - 2.0 * c + r;
         if curvature < 0.0 {
             let shift = 0.5 * h * (l - r) / curvature;
             if shift.abs() <= 2.0 * h {
                 let v = self.probe(edge, wrap(angle + shift), pose);
-                return if v.depth >= c.depth { v } else { c };
+                return if v.depth >= c { v } else { stay() };
             }
         } else if curvature.abs() < 1e-15 {
-            return c; // flat: a face on a face, the point stays put
+            return stay(); // flat: a face on a face, the point stays put
         }
         self.refine(
             edge,

@@ -8,7 +8,7 @@ use super::trial::WrenchSource;
 
 /// A sample converted for the controller: bias removed, the status word kept (the
 /// supervisor refuses a flagged one; the log keeps it).
-fn to_sample<B: Can, C: Clock>(
+pub(super) fn to_sample<B: Can, C: Clock>(
     session: &Session<B, C>,
     result: Result<shared::ati::session::GaugeSample, SessionError<B::Error>>,
     age_us: u64,

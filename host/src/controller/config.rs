@@ -1,0 +1,572 @@
+//! `pegctl run`'s cell configuration: one TOML file (`host/examples/cell.toml`,
+//! docs/controller.md) in the units a cell engineer reads off the teach pendant and the
+//! drawings: mm, degrees, seconds, N. Every table and key is required unless said
+//! otherwise, unknown keys are refused, and every value is checked before anything
+//! connects; [`RunConfig::insertion_settings`] converts to SI for the controller.
+
+use std::net::SocketAddr;
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use nalgebra::{Isometry3, Rotation3, Translation3, UnitQuaternion, Vector3};
+use serde::Deserialize;
+use shared::admittance::{FeedLaw, Limits};
+use shared::frames::Transform;
+
+use super::insertion::InsertionSettings;
+use super::supervisor::SupervisorLimits;
+use crate::report::StabilitySettings;
+use crate::stream_motion::ClientConfig;
+use crate::stream_motion::rules::BUFFER_CAPACITY;
+
+/// A pose as FANUC writes it: x, y, z in mm, then w, p, r in degrees, fixed axes
+/// (`R = R_z(r)·R_y(p)·R_x(w)`, as `stream_motion::wire::pose_from_wire`).
+pub type PoseMmDeg = [f64; 6];
+
+/// The whole file.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RunConfig {
+    pub robot: RobotConfig,
+    pub sensor: SensorConfig,
+    pub tool: ToolConfig,
+    pub model: ModelConfig,
+    pub task: TaskConfig,
+    pub feed: FeedConfig,
+    pub limits: MotionLimits,
+    pub supervisor: SupervisorConfig,
+    pub trial: TrialConfig,
+    pub log: LogConfig,
+    /// The loop model Theorem 1 is checked against; optional (`pegctl model report`'s
+    /// defaults).
+    #[serde(default)]
+    pub stability: Option<StabilityConfig>,
+}
+
+/// `[robot]`: the FANUC controller's Stream Motion end.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RobotConfig {
+    /// The controller's address and Stream Motion port, `"192.168.0.10:60015"`.
+    pub address: SocketAddr,
+    /// Local address to bind; optional, `"0.0.0.0:0"`.
+    #[serde(default = "any_local")]
+    pub local: SocketAddr,
+    /// Interpolation cycle (`$STMO.$COM_INT`), ms.
+    pub cycle_ms: f64,
+    /// Commands queued before motion starts (`$STMO.$START_MOVE`).
+    pub start_depth: usize,
+    /// A status later than this after the previous one is a fault, ms; optional, three
+    /// cycles.
+    #[serde(default)]
+    pub status_timeout_ms: Option<f64>,
+}
+
+fn any_local() -> SocketAddr {
+    SocketAddr::from(([0, 0, 0, 0], 0))
+}
+
+/// `[sensor]`: the Mini45 on SocketCAN.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SensorConfig {
+    /// SocketCAN interface, `"can0"`.
+    pub interface: String,
+    /// The sensor board's CAN base identifier (`0x20` from the factory).
+    pub base_id: u8,
+    /// Deadline for each answer, µs.
+    pub timeout_us: u64,
+    /// A bias file from `pegctl sensor bias`; optional: without it the bias is taken at
+    /// rest before the first trial.
+    #[serde(default)]
+    pub bias_file: Option<PathBuf>,
+    /// Polls averaged when the bias is taken here; optional, 200.
+    #[serde(default = "default_bias_samples")]
+    pub bias_samples: usize,
+}
+
+fn default_bias_samples() -> usize {
+    200
+}
+
+/// `[tool]`: where the sensor and the peg tip are.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ToolConfig {
+    /// The sensor frame in the flange frame.
+    pub sensor_in_flange: PoseMmDeg,
+    /// The peg tip in the sensor frame.
+    pub tip_in_sensor: PoseMmDeg,
+}
+
+/// `[model]`: the learned admittance.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ModelConfig {
+    /// The model file (`pegctl learn fit`, `teach`).
+    pub path: PathBuf,
+    /// Run a model Theorem 1 does not show stable. Must be written out: `false`.
+    pub allow_unstable: bool,
+}
+
+/// `[task]`: the insertion.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TaskConfig {
+    /// Tip to the hole's top face at the start pose, along the peg axis, mm.
+    pub approach_mm: f64,
+    /// Depth below the top face that ends the trial in success, mm.
+    pub depth_mm: f64,
+}
+
+/// `[feed]`: the feed law `v_z = max{0, v (1 − F_z / F_stop)}`.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FeedConfig {
+    pub speed_mm_s: f64,
+    pub stop_force_n: f64,
+}
+
+/// `[limits]`: the tip twist's speed, acceleration and jerk.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MotionLimits {
+    pub linear_speed_mm_s: f64,
+    pub angular_speed_deg_s: f64,
+    pub linear_accel_mm_s2: f64,
+    pub angular_accel_deg_s2: f64,
+    pub linear_jerk_mm_s3: f64,
+    pub angular_jerk_deg_s3: f64,
+}
+
+/// `[supervisor]`: what stops the robot.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SupervisorConfig {
+    /// Largest tip force magnitude, N.
+    pub max_force_n: f64,
+    /// Largest tip torque magnitude, N·m.
+    pub max_torque_nm: f64,
+    /// Oldest usable sensor sample, ms.
+    pub max_sample_age_ms: f64,
+    /// The box the flange must stay in (robot world frame), lower corner, mm.
+    pub workspace_min_mm: [f64; 3],
+    /// Upper corner, mm.
+    pub workspace_max_mm: [f64; 3],
+}
+
+/// `[trial]`: how a trial ends besides success and abort.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrialConfig {
+    /// A jam: the depth has not grown by `jam_progress_mm` in `jam_time_s`.
+    pub jam_time_s: f64,
+    pub jam_progress_mm: f64,
+    /// A timeout: the trial is still progressing after this long, s.
+    pub timeout_s: f64,
+    /// A tip force above this marks contact (contact statistics only), N.
+    pub contact_force_n: f64,
+}
+
+/// `[log]`: where trial logs go (`trial-<n>.log`, the demonstration log format).
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LogConfig {
+    pub dir: PathBuf,
+}
+
+/// `[stability]`: the loop model for Theorem 1 (see `pegctl model report --help`).
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct StabilityConfig {
+    /// Environment damping on the linear axes, N·s/m.
+    pub kd_linear: f64,
+    /// Environment damping on the rotational axes, N·m·s/rad.
+    pub kd_angular: f64,
+    /// Position gain `K_I` on every axis.
+    pub ki: f64,
+    /// Largest preload `|b^i|` taken as zero, m/s or rad/s.
+    pub preload_tolerance: f64,
+}
+
+/// Why a configuration cannot be used.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    #[error("{path}: {source}")]
+    Read {
+        path: String,
+        source: std::io::Error,
+    },
+    /// Not TOML, a key missing or unknown, or a value of the wrong type: toml's message
+    /// names the key and shows the line.
+    #[error("{path}: {message}")]
+    Parse { path: String, message: String },
+    /// Values that parse but cannot be used, each as `table.key: problem`.
+    #[error("{path}: {}", problems.join("; "))]
+    Invalid { path: String, problems: Vec<String> },
+}
+
+/// A pose in FANUC units to an isometry (m, rad).
+pub fn pose_from_mm_deg(p: &PoseMmDeg) -> Isometry3<f64> {
+    let rotation =
+        Rotation3::from_euler_angles(p[3].to_radians(), p[4].to_radians(), p[5].to_radians());
+    Isometry3::from_parts(
+        Translation3::new(p[0] * 1e-3, p[1] * 1e-3, p[2] * 1e-3),
+        UnitQuaternion::from_rotation_matrix(&rotation),
+    )
+}
+
+/// Collects `table.key: problem` lines.
+#[derive(Default)]
+struct Checks(Vec<String>);
+
+impl Checks {
+    fn finite(&mut self, key: &str, x: f64) -> bool {
+        if x.is_finite() {
+            true
+        } else {
+            self.0
+                .push(format!("{key}: must be a finite number, got {x}"));
+            false
+        }
+    }
+    fn positive(&mut self, key: &str, x: f64) {
+        if self.finite(key, x) && x <= 0.0 {
+            self.0.push(format!("{key}: must be positive, got {x}"));
+        }
+    }
+    fn non_negative(&mut self, key: &str, x: f64) {
+        if self.finite(key, x) && x < 0.0 {
+            self.0.push(format!("{key}: must not be negative, got {x}"));
+        }
+    }
+    fn all_finite(&mut self, key: &str, xs: &[f64]) {
+        if let Some(x) = xs.iter().find(|x| !x.is_finite()) {
+            self.0
+                .push(format!("{key}: must be finite numbers, got {x}"));
+        }
+    }
+    fn fail(&mut self, key: &str, problem: impl std::fmt::Display) {
+        self.0.push(format!("{key}: {problem}"));
+    }
+}
+
+impl RunConfig {
+    /// Reads and checks a configuration file; relative paths in it (model, bias file,
+    /// log directory) are taken from the file's own directory.
+    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+            path: path.display().to_string(),
+            source,
+        })?;
+        let base = path.parent().unwrap_or(Path::new(""));
+        Self::parse(&text, base, &path.display().to_string())
+    }
+
+    /// Parses and checks configuration text; `base` resolves relative paths, `name`
+    /// labels errors.
+    pub fn parse(text: &str, base: &Path, name: &str) -> Result<Self, ConfigError> {
+        let mut config: RunConfig = toml::from_str(text).map_err(|e| ConfigError::Parse {
+            path: name.to_string(),
+            message: e.to_string().trim_end().to_string(),
+        })?;
+        let problems = config.problems();
+        if !problems.is_empty() {
+            return Err(ConfigError::Invalid {
+                path: name.to_string(),
+                problems,
+            });
+        }
+        let resolve = |p: &mut PathBuf| {
+            if p.is_relative() {
+                *p = base.join(&*p);
+            }
+        };
+        resolve(&mut config.model.path);
+        resolve(&mut config.log.dir);
+        if let Some(bias) = config.sensor.bias_file.as_mut() {
+            resolve(bias);
+        }
+        Ok(config)
+    }
+
+    /// Every value that parses but cannot be used.
+    fn problems(&self) -> Vec<String> {
+        let mut c = Checks::default();
+        let r = &self.robot;
+        c.positive("robot.cycle_ms", r.cycle_ms);
+        if !(1..=BUFFER_CAPACITY).contains(&r.start_depth) {
+            c.fail(
+                "robot.start_depth",
+                format!("must be 1 to {BUFFER_CAPACITY}, got {}", r.start_depth),
+            );
+        }
+        if let Some(t) = r.status_timeout_ms {
+            c.positive("robot.status_timeout_ms", t);
+        }
+        let s = &self.sensor;
+        if s.interface.is_empty() {
+            c.fail("sensor.interface", "must name an interface");
+        }
+        if s.base_id > 0x7F {
+            c.fail(
+                "sensor.base_id",
+                format!(
+                    "must be 0 to 0x7f (11-bit identifiers), got {:#x}",
+                    s.base_id
+                ),
+            );
+        }
+        if s.timeout_us == 0 {
+            c.fail("sensor.timeout_us", "must be positive");
+        }
+        if s.bias_samples == 0 {
+            c.fail("sensor.bias_samples", "must be positive");
+        }
+        c.all_finite("tool.sensor_in_flange", &self.tool.sensor_in_flange);
+        c.all_finite("tool.tip_in_sensor", &self.tool.tip_in_sensor);
+        if self.model.path.as_os_str().is_empty() {
+            c.fail("model.path", "must name the model file");
+        }
+        c.non_negative("task.approach_mm", self.task.approach_mm);
+        c.positive("task.depth_mm", self.task.depth_mm);
+        c.positive("feed.speed_mm_s", self.feed.speed_mm_s);
+        c.positive("feed.stop_force_n", self.feed.stop_force_n);
+        let l = &self.limits;
+        for (key, x) in [
+            ("limits.linear_speed_mm_s", l.linear_speed_mm_s),
+            ("limits.angular_speed_deg_s", l.angular_speed_deg_s),
+            ("limits.linear_accel_mm_s2", l.linear_accel_mm_s2),
+            ("limits.angular_accel_deg_s2", l.angular_accel_deg_s2),
+            ("limits.linear_jerk_mm_s3", l.linear_jerk_mm_s3),
+            ("limits.angular_jerk_deg_s3", l.angular_jerk_deg_s3),
+        ] {
+            c.positive(key, x);
+        }
+        let v = &self.supervisor;
+        c.positive("supervisor.max_force_n", v.max_force_n);
+        c.positive("supervisor.max_torque_nm", v.max_torque_nm);
+        c.positive("supervisor.max_sample_age_ms", v.max_sample_age_ms);
+        c.all_finite("supervisor.workspace_min_mm", &v.workspace_min_mm);
+        c.all_finite("supervisor.workspace_max_mm", &v.workspace_max_mm);
+        for (i, axis) in ["x", "y", "z"].iter().enumerate() {
+            let (lo, hi) = (v.workspace_min_mm[i], v.workspace_max_mm[i]);
+            if lo >= hi {
+                c.fail(
+                    "supervisor.workspace_max_mm",
+                    format!("{axis} ({hi}) must be above workspace_min_mm's ({lo})"),
+                );
+            }
+        }
+        let t = &self.trial;
+        c.positive("trial.jam_time_s", t.jam_time_s);
+        c.positive("trial.jam_progress_mm", t.jam_progress_mm);
+        c.positive("trial.timeout_s", t.timeout_s);
+        c.non_negative("trial.contact_force_n", t.contact_force_n);
+        if self.log.dir.as_os_str().is_empty() {
+            c.fail("log.dir", "must name a directory");
+        }
+        if let Some(st) = &self.stability {
+            c.positive("stability.kd_linear", st.kd_linear);
+            c.positive("stability.kd_angular", st.kd_angular);
+            c.positive("stability.ki", st.ki);
+            c.non_negative("stability.preload_tolerance", st.preload_tolerance);
+        }
+        c.0
+    }
+
+    /// The robot cycle.
+    pub fn cycle(&self) -> Duration {
+        Duration::from_secs_f64(self.robot.cycle_ms * 1e-3)
+    }
+
+    /// The Stream Motion client's configuration.
+    pub fn client_config(&self) -> ClientConfig {
+        let cycle = self.cycle();
+        ClientConfig {
+            robot: self.robot.address,
+            local: self.robot.local,
+            cycle,
+            start_depth: self.robot.start_depth,
+            status_timeout: self
+                .robot
+                .status_timeout_ms
+                .map_or(cycle * 3, |ms| Duration::from_secs_f64(ms * 1e-3)),
+            ..ClientConfig::default()
+        }
+    }
+
+    /// The feed law, SI.
+    pub fn feed(&self) -> FeedLaw {
+        FeedLaw {
+            feed_speed: (self.feed.speed_mm_s * 1e-3) as f32,
+            stop_force: self.feed.stop_force_n as f32,
+        }
+    }
+
+    /// The loop model for Theorem 1.
+    pub fn stability(&self) -> StabilitySettings {
+        self.stability
+            .as_ref()
+            .map_or_else(StabilitySettings::default, |s| StabilitySettings {
+                kd_linear: s.kd_linear,
+                kd_angular: s.kd_angular,
+                ki: s.ki,
+                preload_tolerance: s.preload_tolerance,
+            })
+    }
+
+    /// The controller's settings, SI.
+    pub fn insertion_settings(&self) -> InsertionSettings {
+        let tip = pose_from_mm_deg(&self.tool.tip_in_sensor);
+        let l = &self.limits;
+        let v = &self.supervisor;
+        let mm = |p: [f64; 3]| p.map(|x| x * 1e-3);
+        InsertionSettings {
+            sensor_to_tip: Transform::new(
+                tip.rotation.to_rotation_matrix().cast::<f32>(),
+                Vector3::from(tip.translation.vector).cast::<f32>(),
+            ),
+            sensor_in_flange: pose_from_mm_deg(&self.tool.sensor_in_flange),
+            feed: self.feed(),
+            limits: Limits {
+                linear_speed: (l.linear_speed_mm_s * 1e-3) as f32,
+                angular_speed: l.angular_speed_deg_s.to_radians() as f32,
+                linear_accel: (l.linear_accel_mm_s2 * 1e-3) as f32,
+                angular_accel: l.angular_accel_deg_s2.to_radians() as f32,
+            },
+            jerk: (
+                l.linear_jerk_mm_s3 * 1e-3,
+                l.angular_jerk_deg_s3.to_radians(),
+            ),
+            cycle: self.robot.cycle_ms * 1e-3,
+            approach: self.task.approach_mm * 1e-3,
+            depth: self.task.depth_mm * 1e-3,
+            jam_time: self.trial.jam_time_s,
+            jam_progress: self.trial.jam_progress_mm * 1e-3,
+            timeout: self.trial.timeout_s,
+            contact_force: self.trial.contact_force_n as f32,
+            supervisor: SupervisorLimits {
+                max_force: v.max_force_n as f32,
+                max_torque: v.max_torque_nm as f32,
+                max_sample_age_us: (v.max_sample_age_ms * 1e3).round() as u64,
+                workspace_min: mm(v.workspace_min_mm),
+                workspace_max: mm(v.workspace_max_mm),
+            },
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const EXAMPLE: &str = include_str!("../../examples/cell.toml");
+
+    fn parse(text: &str) -> Result<RunConfig, ConfigError> {
+        RunConfig::parse(text, Path::new("/cell"), "cell.toml")
+    }
+
+    fn error(text: &str) -> String {
+        match parse(text) {
+            Ok(_) => panic!("accepted:\n{text}"),
+            Err(e) => e.to_string(),
+        }
+    }
+
+    #[test]
+    fn the_example_parses_and_converts_to_the_papers_task() {
+        let c = parse(EXAMPLE).expect("the example is valid");
+        assert_eq!(c.model.path, Path::new("/cell/model.json"));
+        assert_eq!(c.log.dir, Path::new("/cell/trials"));
+        assert!(!c.model.allow_unstable);
+        assert_eq!(c.sensor.base_id, 0x20);
+        let s = c.insertion_settings();
+        let start = pose_from_mm_deg(&[550.0, 0.0, 400.0, 180.0, 0.0, 0.0]);
+        let paper = InsertionSettings::paper(s.sensor_in_flange, 0.06, 2e-3, &start);
+        assert_eq!(s.feed, paper.feed);
+        assert!((s.limits.angular_speed - paper.limits.angular_speed).abs() < 1e-6);
+        assert!((s.limits.linear_accel - paper.limits.linear_accel).abs() < 1e-6);
+        assert!((s.jerk.0 - paper.jerk.0).abs() < 1e-9 && (s.jerk.1 - paper.jerk.1).abs() < 1e-2);
+        assert_eq!(s.supervisor.max_sample_age_us, 5_000);
+        assert_eq!((s.cycle, s.depth, s.approach), (0.008, 0.02, 0.002));
+        // The tip 60 mm down the sensor's z, as the paper's set-up.
+        let tip = s.tip_in_flange() * nalgebra::Point3::origin();
+        let sensor = s.sensor_in_flange * nalgebra::Point3::origin();
+        assert!(((tip - sensor).norm() - 0.06).abs() < 1e-6);
+        let cc = c.client_config();
+        assert_eq!(cc.status_timeout, Duration::from_millis(24));
+    }
+
+    #[test]
+    fn poses_follow_the_wire_convention() {
+        let p = [12.5, -40.0, 300.0, 170.0, -20.0, 35.0];
+        let mine = pose_from_mm_deg(&p);
+        let wire = crate::stream_motion::wire::pose_from_wire(&[
+            12.5, -40.0, 300.0, 170.0, -20.0, 35.0, 0.0, 0.0, 0.0,
+        ]);
+        assert!((mine.translation.vector - wire.translation.vector).norm() < 1e-9);
+        assert!(mine.rotation.angle_to(&wire.rotation) < 1e-6);
+    }
+
+    #[test]
+    fn a_missing_key_an_unknown_key_and_a_wrong_type_are_named() {
+        let missing = EXAMPLE.replace("depth_mm = 20.0", "");
+        assert!(error(&missing).contains("depth_mm"), "{}", error(&missing));
+        let unknown = EXAMPLE.replace("depth_mm = 20.0", "depth_mm = 20.0\ndepht_mm = 3");
+        let e = error(&unknown);
+        assert!(e.contains("unknown field") && e.contains("depht_mm"), "{e}");
+        let typed = EXAMPLE.replace("cycle_ms = 8.0", "cycle_ms = \"eight\"");
+        assert!(error(&typed).contains("cycle_ms"), "{}", error(&typed));
+        let table = EXAMPLE.replace("[feed]", "[feeed]");
+        assert!(error(&table).contains("feeed"), "{}", error(&table));
+        let address = EXAMPLE.replace("192.168.0.10:60015", "192.168.0.10");
+        assert!(error(&address).contains("address"), "{}", error(&address));
+        let forgot = EXAMPLE.replace("allow_unstable = false", "");
+        assert!(
+            error(&forgot).contains("allow_unstable"),
+            "{}",
+            error(&forgot)
+        );
+    }
+
+    #[test]
+    fn bad_values_are_each_named() {
+        let bad = EXAMPLE
+            .replace("cycle_ms = 8.0", "cycle_ms = -8.0")
+            .replace("start_depth = 3", "start_depth = 0")
+            .replace("base_id = 0x20", "base_id = 0x80")
+            .replace("depth_mm = 20.0", "depth_mm = nan")
+            .replace("max_force_n = 40.0", "max_force_n = 0.0")
+            .replace("workspace_max_mm = [650.0,", "workspace_max_mm = [400.0,");
+        let e = error(&bad);
+        for key in [
+            "robot.cycle_ms",
+            "robot.start_depth",
+            "sensor.base_id",
+            "task.depth_mm",
+            "supervisor.max_force_n",
+            "supervisor.workspace_max_mm: x",
+        ] {
+            assert!(e.contains(key), "{key} not in {e}");
+        }
+        let pose = EXAMPLE.replace("tip_in_sensor = [0.0, 0.0, -60.0,", "tip_in_sensor = [0.0,");
+        assert!(error(&pose).contains("tip_in_sensor"), "{}", error(&pose));
+    }
+
+    #[test]
+    fn optional_keys_take_their_defaults_and_the_status_timeout_can_be_set() {
+        let c =
+            parse(&EXAMPLE.replace("cycle_ms = 8.0", "cycle_ms = 8.0\nstatus_timeout_ms = 2000"))
+                .expect("valid");
+        assert_eq!(c.client_config().status_timeout, Duration::from_secs(2));
+        assert_eq!(c.robot.local, any_local());
+        assert_eq!(c.stability(), StabilitySettings::default());
+        assert!(c.sensor.bias_file.is_none());
+        let with_bias = parse(&EXAMPLE.replace("# bias_file", "bias_file")).expect("valid");
+        assert_eq!(
+            with_bias.sensor.bias_file.as_deref(),
+            Some(Path::new("/cell/bias.json"))
+        );
+    }
+}

@@ -320,6 +320,13 @@ fn a_truncated_file_is_an_error_at_every_length_and_never_a_panic() {
             Err(e) => panic!("cut at {len}: {e}"),
         }
     }
+    // No points (nor analog samples): no data to miss, but the parameters are cut.
+    let mut empty = bytes[..1024].to_vec();
+    empty[2..4].copy_from_slice(&0u16.to_le_bytes());
+    assert!(matches!(
+        c3d_poses(&empty, "empty.c3d", &layout, None),
+        Err(C3dError::Truncated { .. })
+    ));
 }
 
 #[test]

@@ -441,6 +441,12 @@ fn check_header(bytes: &[u8], path: &str) -> Result<HeaderFacts, C3dError> {
             "data at block {data_block}, not after the parameters (block {parameter_block})"
         )));
     }
+    if bytes.len() < 512 * (data_block - 1) {
+        return Err(truncated(format!(
+            "the data start in block {data_block}, the file has {} bytes",
+            bytes.len()
+        )));
+    }
     if last < first {
         return Err(malformed(format!("last frame {last} before first {first}")));
     }

@@ -75,6 +75,8 @@ pub struct Taught {
     pub samples: Vec<Sample>,
     /// Held-out prediction errors.
     pub held_out: Errors,
+    /// The first held-out demonstration's contact samples, for a Fig. 10-style plot.
+    pub held_out_first: Option<Vec<Sample>>,
 }
 
 /// Runs demonstrations `seeds` on both cores.
@@ -258,9 +260,11 @@ pub fn teach(args: &TeachOptions) -> Result<Taught, Error> {
     let held = demonstrations(args.seed + args.demos..args.seed + args.demos + args.held_out);
     let held_raw = through_logs(&held, &rig, &demos_dir)?;
     let mut errors = Errors::default();
+    let mut held_out_first = None;
     for (_, raw) in held.iter().zip(&held_raw).filter(|((_, d), _)| d.reached) {
         if let Ok(samples) = process(raw, &processing) {
             errors.add(&gmr, &samples);
+            held_out_first.get_or_insert(samples);
         }
     }
     println!(
@@ -275,5 +279,6 @@ pub fn teach(args: &TeachOptions) -> Result<Taught, Error> {
         mixture: structured,
         samples,
         held_out: errors,
+        held_out_first,
     })
 }

@@ -70,6 +70,8 @@ impl Misalignment {
 /// A trial's result with what the physics and the robot saw.
 #[derive(Clone, Debug)]
 pub struct CellTrial {
+    /// Where it started.
+    pub start: Misalignment,
     pub report: TrialReport,
     /// The true depth of the tip below the top face at the end, m.
     pub true_depth: f64,
@@ -197,6 +199,7 @@ pub fn run(
         None => sensor.robot_commands,
     };
     Ok(CellTrial {
+        start: *start,
         report,
         true_depth,
         robot_commands,

@@ -164,54 +164,10 @@ fn evaluate(model: &Path, logs: &[PathBuf], plot: Option<&Path>) -> CliResult {
     }
     println!("all: {}", all.summary());
     if let (Some(path), Some(samples)) = (plot, first) {
-        fig10(&gmr, &samples, path)?;
+        super::eval::fig10(&gmr, &samples, path)?;
         println!("wrote {}", path.display());
     }
     Ok(ExitCode::SUCCESS)
-}
-
-/// Demonstrated and predicted `v_x`, `v_y` (mm/s) against time in the contact phase.
-fn fig10(gmr: &shared::gmr::CellGmr, samples: &[gmm::Sample], path: &Path) -> Result<(), String> {
-    use crate::plot::{Series, panels};
-    let t = |i: usize| i as f64 * 1e-3;
-    let predicted: Vec<[f64; 2]> = samples
-        .iter()
-        .map(|s| {
-            let w = Wrench::<Tip>::from_array(std::array::from_fn(|i| s[i] as f32));
-            gmr.evaluate(&w).map_or([f64::NAN; 2], |v| {
-                [f64::from(v[0]) * 1e3, f64::from(v[1]) * 1e3]
-            })
-        })
-        .collect();
-    let axis = |k: usize, name: &'static str| {
-        (
-            name,
-            vec![
-                Series {
-                    name: "demonstrated",
-                    points: samples
-                        .iter()
-                        .enumerate()
-                        .map(|(i, s)| (t(i), s[6 + k] * 1e3))
-                        .collect(),
-                },
-                Series {
-                    name: "GMR",
-                    points: predicted
-                        .iter()
-                        .enumerate()
-                        .map(|(i, p)| (t(i), p[k]))
-                        .collect(),
-                },
-            ],
-        )
-    };
-    panels(
-        path,
-        "Demonstrated and GMR-predicted corrective velocity (held out)",
-        "time in contact (s)",
-        &[axis(0, "v_x (mm/s)"), axis(1, "v_y (mm/s)")],
-    )
 }
 
 /// Runs one `pegctl learn` command.

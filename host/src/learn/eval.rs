@@ -56,6 +56,51 @@ impl Errors {
     }
 }
 
+/// A Fig. 10-style PNG: demonstrated and predicted `v_x`, `v_y` (mm/s) against time in
+/// the contact phase of one demonstration.
+pub fn fig10(gmr: &CellGmr, samples: &[Sample], path: &std::path::Path) -> Result<(), String> {
+    use crate::plot::{Series, panels};
+    let t = |i: usize| i as f64 * 1e-3;
+    let predicted: Vec<[f64; 2]> = samples
+        .iter()
+        .map(|s| {
+            let w = Wrench::<Tip>::from_array(std::array::from_fn(|i| s[i] as f32));
+            gmr.evaluate(&w).map_or([f64::NAN; 2], |v| {
+                [f64::from(v[0]) * 1e3, f64::from(v[1]) * 1e3]
+            })
+        })
+        .collect();
+    let axis = |k: usize, name: &'static str| {
+        (
+            name,
+            vec![
+                Series {
+                    name: "demonstrated",
+                    points: samples
+                        .iter()
+                        .enumerate()
+                        .map(|(i, s)| (t(i), s[6 + k] * 1e3))
+                        .collect(),
+                },
+                Series {
+                    name: "GMR",
+                    points: predicted
+                        .iter()
+                        .enumerate()
+                        .map(|(i, p)| (t(i), p[k]))
+                        .collect(),
+                },
+            ],
+        )
+    };
+    panels(
+        path,
+        "Demonstrated and GMR-predicted corrective velocity (held out)",
+        "time in contact (s)",
+        &[axis(0, "v_x (mm/s)"), axis(1, "v_y (mm/s)")],
+    )
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

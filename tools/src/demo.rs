@@ -1,0 +1,485 @@
+//! The whole pipeline in the virtual cell, as a library (`pegctl demo` runs it through
+//! the `pegctl-demo` binary; `tests/tests/demo.rs` runs a reduced one): simulated
+//! human demonstrations → processing → fit (K = 15) → stability report → insertion
+//! trials through the virtual FANUC (Stream Motion over loopback UDP, lock-step) and
+//! the virtual Mini45 (the CAN driver on an in-process bus), with the controller
+//! `pegctl run` runs. Table I's four conditions beside the paper's figures, with
+//! baselines in the same run, and the figures. docs/controller.md explains the results.
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::time::Instant;
+
+use host::controller::Outcome;
+use host::learn::structure::{AdmittanceCap, cap_admittance};
+use host::model::ModelFile;
+use host::plot::{Series, panels};
+use indicatif::{ProgressBar, ProgressStyle};
+use nalgebra::{Matrix4, Matrix6, SMatrix};
+use shared::gmr::{CellGmr, JointGaussian};
+
+use crate::physics::sim::{CellConfig, JointParams};
+use crate::teach::{TeachOptions, fit_structured, teach};
+use crate::trials::{self, CellTrial, Summary, misalignment};
+
+type Error = Box<dyn std::error::Error + Send + Sync>;
+
+/// What to run.
+#[derive(Clone, Debug)]
+pub struct DemoOptions {
+    /// Seed of the whole run (demonstrations, fit, misalignments).
+    pub seed: u64,
+    /// Trials per condition and controller.
+    pub trials: u64,
+    /// Demonstrations to learn from.
+    pub demos: u64,
+    /// Held-out demonstrations for the prediction error.
+    pub held_out: u64,
+    /// Trials run at once.
+    pub jobs: usize,
+    /// Loop gain `A k τ` the capped models are held to (≤ 1/e: no overshoot).
+    pub cap_margin: f64,
+    /// Output folder.
+    pub out: PathBuf,
+    /// Draw a progress bar (on a terminal).
+    pub progress: bool,
+}
+
+impl Default for DemoOptions {
+    fn default() -> Self {
+        Self {
+            seed: 1,
+            trials: 25,
+            demos: 50,
+            held_out: 10,
+            jobs: 2,
+            cap_margin: 0.3,
+            out: PathBuf::from("out/demo"),
+            progress: true,
+        }
+    }
+}
+
+/// One of Table I's conditions: per-axis bounds of the start misalignment.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Condition {
+    pub name: &'static str,
+    pub offset_mm: f64,
+    pub tilt_deg: f64,
+    /// The paper's row: success %, cycle s, contact force N, contact torque N·m.
+    pub paper: (f64, f64, f64, f64),
+}
+
+/// Table I's conditions and the paper's results for them.
+pub const CONDITIONS: [Condition; 4] = [
+    Condition {
+        name: "(a)",
+        offset_mm: 1.0,
+        tilt_deg: 1.0,
+        paper: (100.0, 2.2, 1.87, 0.023),
+    },
+    Condition {
+        name: "(b)",
+        offset_mm: 2.0,
+        tilt_deg: 1.0,
+        paper: (100.0, 2.3, 2.03, 0.025),
+    },
+    Condition {
+        name: "(c)",
+        offset_mm: 1.0,
+        tilt_deg: 3.0,
+        paper: (96.0, 2.8, 1.91, 0.032),
+    },
+    Condition {
+        name: "(d)",
+        offset_mm: 2.0,
+        tilt_deg: 3.0,
+        paper: (96.0, 2.8, 2.21, 0.030),
+    },
+];
+
+/// The controllers every condition runs, in the table's order.
+pub const CONTROLLERS: [&str; 4] = [
+    "feed only",
+    "constant admittance (K = 1, capped)",
+    "learned GMR (K = 15), as learned",
+    "learned GMR (K = 15), capped",
+];
+
+/// One row of the table.
+#[derive(Clone, Debug)]
+pub struct Row {
+    pub condition: Condition,
+    pub controller: &'static str,
+    pub summary: Summary,
+    pub trials: Vec<CellTrial>,
+}
+
+/// What the demo produced.
+pub struct DemoReport {
+    pub rows: Vec<Row>,
+    /// The table in Markdown, the paper's rows last.
+    pub markdown: String,
+    /// Wall time of teaching and of the trials, s.
+    pub teach_time: f64,
+    pub trial_time: f64,
+    /// Files written.
+    pub files: Vec<PathBuf>,
+}
+
+/// The feed law alone: a one-component model with no lateral admittance.
+pub fn feed_only() -> Result<CellGmr, Error> {
+    let g = JointGaussian::from_admittance(
+        1.0,
+        [0.0; 6],
+        &Matrix6::identity(),
+        &SMatrix::<f64, 4, 6>::zeros(),
+        [0.0; 4],
+        &(Matrix4::identity() * 1e-6),
+    );
+    Ok(CellGmr::compile(&[g]).map_err(|e| format!("{e:?}"))?)
+}
+
+/// The cell the trials run in: the default physics on a compliant mount
+/// (docs/decisions.md says why).
+pub fn trial_cell() -> CellConfig {
+    CellConfig {
+        joint: JointParams::soft(),
+        ..CellConfig::default()
+    }
+}
+
+/// The virtual cell's loop delay, s: the command buffer's start depth, the servo's
+/// latency and lag (a critically damped second order: `2/ω`), and half a cycle (the
+/// sample is taken at the end of one).
+pub fn loop_delay(cell: &CellConfig, cycle: f64, start_depth: usize) -> f64 {
+    start_depth as f64 * cycle
+        + cell.servo.latency
+        + 2.0 / (std::f64::consts::TAU * cell.servo.bandwidth_hz)
+        + cycle / 2.0
+}
+
+/// Runs `count` trials of `condition` with `gmr` on `jobs` threads, in index order.
+fn run_condition(
+    gmr: &CellGmr,
+    condition: &Condition,
+    seed: u64,
+    count: u64,
+    jobs: usize,
+    bar: &ProgressBar,
+) -> Result<Vec<CellTrial>, Error> {
+    let next = AtomicUsize::new(0);
+    let mut results: Vec<(u64, Result<CellTrial, String>)> = std::thread::scope(|s| {
+        let workers: Vec<_> = (0..jobs.max(1))
+            .map(|_| {
+                s.spawn(|| {
+                    let mut done = Vec::new();
+                    loop {
+                        let k = next.fetch_add(1, Ordering::Relaxed) as u64;
+                        if k >= count {
+                            break done;
+                        }
+                        let m = misalignment(
+                            seed,
+                            k,
+                            condition.offset_mm * 1e-3,
+                            condition.tilt_deg.to_radians(),
+                        );
+                        let trial =
+                            trials::run(gmr, trial_cell(), &m, |_| {}, None, Default::default())
+                                .map_err(|e| e.to_string());
+                        bar.inc(1);
+                        done.push((k, trial));
+                    }
+                })
+            })
+            .collect();
+        workers
+            .into_iter()
+            .flat_map(|w| w.join().unwrap_or_default())
+            .collect()
+    });
+    results.sort_by_key(|(k, _)| *k);
+    results
+        .into_iter()
+        .map(|(k, r)| r.map_err(|e| format!("trial {k}: {e}").into()))
+        .collect()
+}
+
+/// Writes a model file and compiles it, refusing one that fails Theorem 1.
+fn save(path: &Path, provenance: &str, mixture: Vec<JointGaussian>) -> Result<CellGmr, Error> {
+    let model = ModelFile::new(provenance, mixture);
+    model.save(path)?;
+    let gmr = model.compile(path)?;
+    let (report, _) = host::report::stability(
+        &gmr,
+        &shared::admittance::FeedLaw::default(),
+        &host::report::StabilitySettings::default(),
+    );
+    if !report.holds() {
+        return Err(format!("{}: fails Theorem 1", path.display()).into());
+    }
+    Ok(gmr)
+}
+
+/// The table: our rows, then the paper's.
+fn markdown(rows: &[Row]) -> String {
+    let mut md = String::new();
+    let _ = writeln!(
+        md,
+        "| cond. | misalignment (per axis) | controller | success % | avg cycle s | avg contact F N | avg contact M N·m | peak F N | failures |"
+    );
+    let _ = writeln!(md, "|---|---|---|---:|---:|---:|---:|---:|---|");
+    let dash = |ok: bool, x: String| if ok { x } else { "–".into() };
+    for r in rows {
+        let (c, s) = (&r.condition, &r.summary);
+        let ok = s.successes > 0;
+        let _ = writeln!(
+            md,
+            "| {} | ±{} mm, ±{}° | {} | {:.0} | {} | {} | {} | {:.1} | {} |",
+            c.name,
+            c.offset_mm,
+            c.tilt_deg,
+            r.controller,
+            s.success_rate(),
+            dash(ok, format!("{:.2}", s.cycle_time)),
+            dash(ok, format!("{:.2}", s.contact_force)),
+            dash(ok, format!("{:.3}", s.contact_torque)),
+            s.peak_force,
+            s.failure_text()
+        );
+    }
+    for c in &CONDITIONS {
+        let (rate, cycle, f, m) = c.paper;
+        let _ = writeln!(
+            md,
+            "| {} | ±{} mm, ±{}° | **the paper** | {rate:.0} | {cycle:.1} | {f:.2} | {m:.3} | – | – |",
+            c.name, c.offset_mm, c.tilt_deg
+        );
+    }
+    md
+}
+
+fn json(rows: &[Row], options: &DemoOptions) -> serde_json::Value {
+    let rows: Vec<_> = rows
+        .iter()
+        .map(|r| {
+            let (c, s) = (&r.condition, &r.summary);
+            serde_json::json!({
+                "condition": c.name, "offset_mm": c.offset_mm, "tilt_deg": c.tilt_deg,
+                "controller": r.controller, "trials": s.trials, "successes": s.successes,
+                "success_rate": s.success_rate(), "cycle_time_s": s.cycle_time,
+                "contact_force_n": s.contact_force, "contact_torque_nm": s.contact_torque,
+                "peak_force_n": s.peak_force, "failures": s.failures,
+                "paper": { "success_rate": c.paper.0, "cycle_time_s": c.paper.1,
+                           "contact_force_n": c.paper.2, "contact_torque_nm": c.paper.3 },
+            })
+        })
+        .collect();
+    serde_json::json!({
+        "seed": options.seed, "trials_per_row": options.trials,
+        "demonstrations": options.demos, "misalignment": "uniform per axis",
+        "rows": rows,
+    })
+}
+
+/// Force and torque at the tip against time for one trial (the paper's Figs. 12–13).
+fn force_torque_plot(trial: &CellTrial, title: &str, path: &Path) -> Result<(), String> {
+    let channel = |i: usize, name: &'static str| Series {
+        name,
+        points: trial
+            .report
+            .trace
+            .iter()
+            .map(|r| (r.time, f64::from(r.tip_wrench[i])))
+            .collect(),
+    };
+    panels(
+        path,
+        title,
+        "time (s)",
+        &[
+            (
+                "force at the tip (N)",
+                vec![channel(0, "F_x"), channel(1, "F_y"), channel(2, "F_z")],
+            ),
+            (
+                "moment at the tip (N·m)",
+                vec![channel(3, "M_x"), channel(4, "M_y"), channel(5, "M_z")],
+            ),
+        ],
+    )
+}
+
+/// Success rate against the radial start offset, every condition pooled, per controller.
+fn success_plot(rows: &[Row], path: &Path) -> Result<(), String> {
+    const BIN_MM: f64 = 0.5;
+    let series: Vec<Series> = CONTROLLERS
+        .iter()
+        .map(|name| {
+            let mut bins = [(0usize, 0usize); 6];
+            for r in rows.iter().filter(|r| r.controller == *name) {
+                for t in &r.trials {
+                    let b = ((t.start.radial() * 1e3 / BIN_MM) as usize).min(bins.len() - 1);
+                    bins[b].1 += 1;
+                    bins[b].0 += usize::from(t.report.outcome == Outcome::Success);
+                }
+            }
+            Series {
+                name,
+                points: bins
+                    .iter()
+                    .enumerate()
+                    .filter(|(_, (_, n))| *n > 0)
+                    .map(|(b, (ok, n))| ((b as f64 + 0.5) * BIN_MM, 100.0 * *ok as f64 / *n as f64))
+                    .collect(),
+            }
+        })
+        .collect();
+    panels(
+        path,
+        "Success rate against the radial start offset (all conditions; capture range 1.015 mm)",
+        "radial offset at the start (mm, 0.5 mm bins)",
+        &[("success (%)", series)],
+    )
+}
+
+/// Teaches, runs every condition with every controller, writes the table and figures
+/// into `options.out`, and says what it does on standard output.
+pub fn run(options: &DemoOptions) -> Result<DemoReport, Error> {
+    let started = Instant::now();
+    let teach_options = TeachOptions {
+        demos: options.demos,
+        held_out: options.held_out,
+        seed: options.seed,
+        out: options.out.clone(),
+        ..TeachOptions::default()
+    };
+    println!("== teaching: {} simulated demonstrations", options.demos);
+    let taught = teach(&teach_options)?;
+    if !taught.stable {
+        return Err("the learned model fails Theorem 1: refusing to run it".into());
+    }
+    // The robot's loop delay and the mount's stiffness bound the lateral admittance it
+    // can run (`AdmittanceCap`); the learned model runs both as learned and within it.
+    let cell = trial_cell();
+    let config = crate::virtual_fanuc::Config::default();
+    let delay = loop_delay(&cell, config.cycle.as_secs_f64(), config.start_depth);
+    let cap = AdmittanceCap::lateral_for_loop(delay, cell.joint.lateral, options.cap_margin);
+    println!(
+        "\nloop delay {:.0} ms against the mount's {:.0} N/m: lateral admittance cap {:.2} mm/s/N",
+        delay * 1e3,
+        cell.joint.lateral,
+        cap.linear * 1e3,
+    );
+    let out = &options.out;
+    let (_, single) = fit_structured(&taught.samples, 1, teach_options.reg_covar, options.seed)?;
+    let single = save(
+        &out.join("model-single.json"),
+        "one component fitted to the same samples, within the loop's admittance cap: the best constant admittance",
+        cap_admittance(&single, &cap)?,
+    )?;
+    let capped = save(
+        &out.join("model-capped.json"),
+        "the learned model within the loop's admittance cap",
+        cap_admittance(&taught.mixture, &cap)?,
+    )?;
+    let models = [feed_only()?, single, taught.gmr.clone(), capped];
+    let teach_time = started.elapsed().as_secs_f64();
+
+    println!(
+        "\n== insertion: {} trials per condition and controller, misalignment uniform per axis, {} jobs",
+        options.trials, options.jobs
+    );
+    let total = (CONDITIONS.len() * models.len()) as u64 * options.trials;
+    let bar = if options.progress {
+        ProgressBar::new(total).with_style(
+            ProgressStyle::with_template(
+                "{bar:40} {pos}/{len} trials, {elapsed} elapsed, {eta} left",
+            )
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+        )
+    } else {
+        ProgressBar::hidden()
+    };
+    let trial_start = Instant::now();
+    let mut rows = Vec::new();
+    for condition in CONDITIONS {
+        for (controller, gmr) in CONTROLLERS.iter().zip(&models) {
+            let trials = run_condition(
+                gmr,
+                &condition,
+                options.seed,
+                options.trials,
+                options.jobs,
+                &bar,
+            )?;
+            rows.push(Row {
+                condition,
+                controller,
+                summary: Summary::of(&trials),
+                trials,
+            });
+        }
+    }
+    bar.finish_and_clear();
+    let trial_time = trial_start.elapsed().as_secs_f64();
+
+    let markdown = markdown(&rows);
+    println!("\n{markdown}");
+    std::fs::create_dir_all(out)?;
+    let mut files = vec![out.join("table1.md"), out.join("table1.json")];
+    std::fs::write(&files[0], &markdown)?;
+    std::fs::write(
+        &files[1],
+        serde_json::to_string_pretty(&json(&rows, options))?,
+    )?;
+    if let Some(samples) = &taught.held_out_first {
+        let path = out.join("fig10.png");
+        host::learn::eval::fig10(&taught.gmr, samples, &path)?;
+        files.push(path);
+    }
+    // Figs. 12–13: the first success of the capped model with a large tilt, else any.
+    let capped_rows = || rows.iter().filter(|r| r.controller == CONTROLLERS[3]);
+    let shown = capped_rows()
+        .filter(|r| r.condition.tilt_deg > 1.0)
+        .chain(capped_rows())
+        .flat_map(|r| r.trials.iter().map(move |t| (r, t)))
+        .find(|(_, t)| t.report.outcome == Outcome::Success);
+    if let Some((row, trial)) = shown {
+        let path = out.join("fig12-13.png");
+        let m = &trial.start;
+        let title = format!(
+            "One insertion, {} {}: start ({:.2}, {:.2}) mm, ({:.2}, {:.2})°, {:.2} s",
+            row.condition.name,
+            row.controller,
+            m.offset[0] * 1e3,
+            m.offset[1] * 1e3,
+            m.tilt[0].to_degrees(),
+            m.tilt[1].to_degrees(),
+            trial.report.duration
+        );
+        force_torque_plot(trial, &title, &path)?;
+        files.push(path);
+    }
+    let path = out.join("success.png");
+    success_plot(&rows, &path)?;
+    files.push(path);
+    println!(
+        "teaching {teach_time:.1} s, {total} trials {trial_time:.1} s, total {:.1} s; wrote {}",
+        started.elapsed().as_secs_f64(),
+        files
+            .iter()
+            .map(|f| f.display().to_string())
+            .collect::<Vec<_>>()
+            .join(", ")
+    );
+    Ok(DemoReport {
+        rows,
+        markdown,
+        teach_time,
+        trial_time,
+        files,
+    })
+}

@@ -1,0 +1,69 @@
+//! `pegctl demo` reduced (few demonstrations, one trial per row): the whole pipeline
+//! end to end — simulated demonstrations through the recorder's logs, learning,
+//! stability, and insertions over real loopback UDP with the virtual Mini45 read
+//! through the CAN driver — and the report it writes.
+
+use tools::demo::{CONDITIONS, CONTROLLERS, DemoOptions, run};
+
+#[test]
+fn a_reduced_demo_runs_end_to_end_and_writes_its_report() {
+    let out = std::env::temp_dir().join(format!("demo-test-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&out);
+    let options = DemoOptions {
+        trials: 1,
+        demos: 8,
+        held_out: 2,
+        progress: false,
+        out: out.clone(),
+        ..DemoOptions::default()
+    };
+    let report = run(&options).expect("the pipeline runs");
+    assert_eq!(report.rows.len(), CONDITIONS.len() * CONTROLLERS.len());
+    for row in &report.rows {
+        assert_eq!(row.summary.trials, 1);
+        let t = &row.trials[0];
+        // Every trial ran on the robot and ended for a stated reason; a success is one.
+        assert!(t.report.cycles > 10 && t.robot_commands >= t.report.cycles);
+        if t.report.outcome == host::controller::Outcome::Success {
+            assert!(t.report.depth >= 20e-3);
+            assert!(
+                t.true_depth > 18e-3,
+                "the peg is really in: {}",
+                t.true_depth
+            );
+        } else {
+            assert_eq!(row.summary.failures.values().sum::<usize>(), 1);
+        }
+    }
+    for f in ["table1.md", "table1.json", "fig10.png", "success.png"] {
+        let path = out.join(f);
+        assert!(
+            std::fs::metadata(&path)
+                .map(|m| m.len() > 100)
+                .unwrap_or(false),
+            "{} written",
+            path.display()
+        );
+    }
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("table1.json")).expect("reads"))
+            .expect("valid JSON");
+    assert_eq!(
+        json["rows"].as_array().map(Vec::len),
+        Some(CONDITIONS.len() * CONTROLLERS.len())
+    );
+    assert!(report.markdown.contains("**the paper**"));
+    for name in ["model.json", "model-capped.json", "model-single.json"] {
+        let path = out.join(name);
+        let gmr = host::model::ModelFile::load(&path)
+            .and_then(|m| m.compile(&path))
+            .expect("a model the cell can run");
+        let (stability, _) = host::report::stability(
+            &gmr,
+            &shared::admittance::FeedLaw::default(),
+            &host::report::StabilitySettings::default(),
+        );
+        assert!(stability.holds(), "{name} passes Theorem 1");
+    }
+    let _ = std::fs::remove_dir_all(&out);
+}

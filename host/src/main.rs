@@ -32,6 +32,20 @@ enum Command {
     Record(host::record::RecordArgs),
     /// A demonstration log to CSV files and/or MCAP (Foxglove).
     Export(host::record::ExportArgs),
+    /// Insertions on a real cell: the FANUC over Stream Motion, the Mini45 on SocketCAN,
+    /// the model checked against Theorem 1 first (docs/controller.md, `pegctl run`).
+    /// Exits with 1 when a trial aborted, 3 when the model is refused.
+    Run {
+        /// The cell's configuration (host/examples/cell.toml).
+        #[arg(long)]
+        config: PathBuf,
+        /// Trials to run; the run stops at the first abort.
+        #[arg(long, default_value_t = 1)]
+        trials: u32,
+        /// Run a model Theorem 1 does not show stable.
+        #[arg(long)]
+        allow_unstable: bool,
+    },
     /// The whole teach-and-insert pipeline in the virtual cell, no hardware: runs
     /// `pegctl-demo` (from the `tools` package, installed beside `pegctl`) with these
     /// arguments; `pegctl demo --help` shows its options.
@@ -229,9 +243,45 @@ fn run(cli: Cli) -> Result<ExitCode, Box<dyn std::error::Error>> {
         Command::Hdd(args) => host::hdd::run(args),
         Command::Record(args) => host::record::run_record(args),
         Command::Export(args) => host::record::run_export(args),
+        Command::Run {
+            config,
+            trials,
+            allow_unstable,
+        } => run_cell(&config, trials, allow_unstable),
         Command::Sensor { bus, command } => sensor(&bus, command),
         Command::Demo { args } => demo(&args),
     }
+}
+
+/// `pegctl run`: the checks in order (model, sensor, robot), then the trials.
+fn run_cell(
+    path: &Path,
+    trials: u32,
+    allow_unstable: bool,
+) -> Result<ExitCode, Box<dyn std::error::Error>> {
+    use host::controller::run::{self, RunError};
+    let config = host::controller::config::RunConfig::load(path)?;
+    let mut out = std::io::stdout();
+    let model = match run::check_model(&config, allow_unstable, &mut out) {
+        Ok(model) => model,
+        Err(e @ RunError::Unstable { .. }) => {
+            eprintln!("pegctl: {e}");
+            return Ok(ExitCode::from(3));
+        }
+        Err(e) => return Err(e.into()),
+    };
+    let mut sensor = run::open_sensor(&config, &mut out)?;
+    let summary = run::run_trials(&config, &model, &mut sensor, trials, &mut out)?;
+    let stats = sensor.stats();
+    println!(
+        "sensor: {} polls, {} failed, {} ticks overrun, longest poll {} µs",
+        stats.polls, stats.failures, stats.overruns, stats.longest_poll_us
+    );
+    Ok(if summary.aborted() {
+        ExitCode::from(1)
+    } else {
+        ExitCode::SUCCESS
+    })
 }
 
 fn sensor(

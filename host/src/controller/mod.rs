@@ -1,15 +1,20 @@
 //! The insertion controller (`pegctl run`, and `pegctl demo` in the virtual cell):
 //! the admittance loop ([`insertion`]), the safety supervisor ([`supervisor`]) and the
-//! Stream Motion trial around them ([`trial`]). docs/controller.md says how it works.
+//! Stream Motion trial around them ([`trial`]); for a real cell, its configuration file
+//! ([`config`]), the 1 kHz sensor poller ([`poller`]) and `pegctl run` itself ([`run`]).
+//! docs/controller.md says how it works.
 
 pub mod config;
 pub mod insertion;
 pub mod poller;
+pub mod run;
 pub mod sensor;
 pub mod supervisor;
 pub mod trial;
 
-pub use insertion::{ContactStats, CycleRecord, Insertion, InsertionSettings, Outcome, Step};
+pub use insertion::{
+    ContactStats, CycleRecord, FeedSchedule, Insertion, InsertionSettings, Outcome, Step,
+};
 pub use poller::{Poller, PollerStats};
 pub use sensor::PollOnDemand;
 pub use supervisor::{SensorFault, SensorSample, StopReason, Supervisor, SupervisorLimits};

@@ -1,0 +1,279 @@
+//! `pegctl run`: insertions on a real cell, from a [`RunConfig`].
+//!
+//! ```text
+//! check_model: load, verify, compile the model; Theorem 1 report printed; refused if it fails
+//!              unless model.allow_unstable or --allow-unstable
+//! open_sensor: the Mini45 on SocketCAN, bias from the file or taken at rest, the 1 kHz poller
+//! run_trials:  settings checked, Stream Motion client bound, limit tables fetched, then per
+//!              trial run_trial → <log dir>/trial-<n>.log and one line printed; the run stops at
+//!              the first abort
+//! ```
+//! [`run`] is `check_model` then `run_trials` with a sensor the caller opened, so a test
+//! can pass the virtual cell's. Nothing is commanded before every check has passed, and
+//! nothing after a fault (`run_trial` stops the robot and returns).
+
+use std::io::Write;
+use std::path::PathBuf;
+use std::time::Duration;
+
+use nalgebra::Isometry3;
+use shared::gmr::CellGmr;
+use socketcan::CanSocket;
+
+use super::config::RunConfig;
+use super::insertion::{Insertion, Outcome};
+use super::poller::{PERIOD, Poller};
+use super::trial::{TrialReport, WrenchSource, run_trial};
+use crate::model::{ModelError, ModelFile};
+use crate::sensor::{BiasFile, SensorError, SystemClock};
+use crate::stream_motion::{Client, Fault};
+
+/// What the command line adds to the file.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct RunOptions {
+    /// Trials to run (at least 1).
+    pub trials: u32,
+    /// `--allow-unstable`: run a model Theorem 1 does not show stable.
+    pub allow_unstable: bool,
+}
+
+/// Why a run did not get to (or through) its trials.
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    #[error(transparent)]
+    Model(#[from] ModelError),
+    /// Theorem 1 is not shown to hold and no override was given.
+    #[error(
+        "{path}: Theorem 1 is not shown to hold; refusing to run it (set model.allow_unstable = true or pass --allow-unstable to override)"
+    )]
+    Unstable { path: String },
+    #[error("sensor: {0}")]
+    Sensor(#[from] SensorError),
+    #[error("sensor poller: {0}")]
+    Poller(String),
+    #[error("settings: {0}")]
+    Settings(String),
+    #[error("{path}: {reason}")]
+    Log { path: String, reason: String },
+    #[error("robot at {address}: {reason}")]
+    Robot { address: String, reason: String },
+    #[error("output: {0}")]
+    Output(#[from] std::io::Error),
+}
+
+/// A model that has passed (or been let past) the stability check.
+pub struct CheckedModel {
+    gmr: CellGmr,
+    /// Whether Theorem 1 holds.
+    pub stable: bool,
+}
+
+impl CheckedModel {
+    pub fn gmr(&self) -> &CellGmr {
+        &self.gmr
+    }
+}
+
+/// What the trials did.
+#[derive(Debug, Default)]
+pub struct RunSummary {
+    pub trials: Vec<TrialReport>,
+}
+
+impl RunSummary {
+    /// True if a trial ended in an abort.
+    pub fn aborted(&self) -> bool {
+        self.trials
+            .iter()
+            .any(|t| matches!(t.outcome, Outcome::Abort(_)))
+    }
+}
+
+/// Loads the configured model, prints its Theorem 1 report, and refuses it if the
+/// theorem is not shown to hold, unless the file or `allow_unstable` overrides.
+pub fn check_model(
+    config: &RunConfig,
+    allow_unstable: bool,
+    out: &mut dyn Write,
+) -> Result<CheckedModel, RunError> {
+    let path = &config.model.path;
+    let file = ModelFile::load(path)?;
+    let gmr = file.compile(path)?;
+    writeln!(
+        out,
+        "model {}: K = {} components, checksum {} verified",
+        path.display(),
+        gmr.len(),
+        file.checksum
+    )?;
+    writeln!(out, "provenance: {}", file.provenance)?;
+    let (report, text) = crate::report::stability(&gmr, &config.feed(), &config.stability());
+    write!(out, "{text}")?;
+    let stable = report.holds();
+    if !stable {
+        if !(allow_unstable || config.model.allow_unstable) {
+            return Err(RunError::Unstable {
+                path: path.display().to_string(),
+            });
+        }
+        let by = if allow_unstable {
+            "--allow-unstable"
+        } else {
+            "model.allow_unstable = true"
+        };
+        writeln!(
+            out,
+            "WARNING: running a model Theorem 1 does not show stable ({by})"
+        )?;
+    }
+    Ok(CheckedModel { gmr, stable })
+}
+
+/// Opens the configured Mini45 on SocketCAN, sets its bias (from the bias file, or
+/// taken now: the peg must be free of contact) and starts the 1 kHz poller.
+pub fn open_sensor(
+    config: &RunConfig,
+    out: &mut dyn Write,
+) -> Result<Poller<CanSocket, SystemClock>, RunError> {
+    let s = &config.sensor;
+    let mut session = crate::sensor::open(&s.interface, s.base_id, s.timeout_us)?;
+    let serial = session.info().serial_str().to_string();
+    match &s.bias_file {
+        Some(path) => {
+            session.set_bias(BiasFile::load(path, &serial)?.gauges);
+            writeln!(
+                out,
+                "sensor {serial} on {}: bias from {}",
+                s.interface,
+                path.display()
+            )?;
+        }
+        None => {
+            let bias = session
+                .take_bias(s.bias_samples)
+                .map_err(SensorError::from)?;
+            writeln!(
+                out,
+                "sensor {serial} on {}: bias {bias:?} from {} samples at rest",
+                s.interface, s.bias_samples
+            )?;
+        }
+    }
+    let mut poller = Poller::start(session, PERIOD)
+        .map_err(|e| RunError::Poller(format!("cannot start its thread: {e}")))?;
+    if let Err(fault) = poller.first(Duration::from_millis(100)) {
+        return Err(RunError::Poller(format!("no first sample: {fault:?}")));
+    }
+    Ok(poller)
+}
+
+/// The log of trial `n` (from 1).
+pub fn trial_log(config: &RunConfig, n: u32) -> PathBuf {
+    config.log.dir.join(format!("trial-{n}.log"))
+}
+
+/// Binds the robot, fetches its limit tables and runs the trials, one line each.
+/// Stops after the first abort (the robot is stopped; someone should look).
+pub fn run_trials(
+    config: &RunConfig,
+    model: &CheckedModel,
+    sensor: &mut dyn WrenchSource,
+    trials: u32,
+    out: &mut dyn Write,
+) -> Result<RunSummary, RunError> {
+    if trials == 0 {
+        return Err(RunError::Settings("--trials must be at least 1".into()));
+    }
+    let settings = config.insertion_settings();
+    // Every setting the controller checks, before anything connects.
+    Insertion::new(model.gmr.clone(), settings, &Isometry3::identity())
+        .map_err(|e| RunError::Settings(e.to_string()))?;
+    let dir = &config.log.dir;
+    std::fs::create_dir_all(dir).map_err(|e| RunError::Log {
+        path: dir.display().to_string(),
+        reason: e.to_string(),
+    })?;
+    if let Some(taken) = (1..=trials)
+        .map(|n| trial_log(config, n))
+        .find(|p| p.exists())
+    {
+        return Err(RunError::Log {
+            path: taken.display().to_string(),
+            reason: "exists already; choose another log.dir or move the old logs".into(),
+        });
+    }
+    let robot = |reason: String| RunError::Robot {
+        address: config.robot.address.to_string(),
+        reason,
+    };
+    let mut client = Client::bind(config.client_config()).map_err(|e| robot(e.to_string()))?;
+    client
+        .fetch_limits()
+        .map_err(|e: Fault| robot(format!("limit tables: {e}")))?;
+    let mut summary = RunSummary::default();
+    for n in 1..=trials {
+        let log = trial_log(config, n);
+        let report = run_trial(
+            &mut client,
+            sensor,
+            |flange| Insertion::new(model.gmr.clone(), settings, flange),
+            &format!("trial-{n}"),
+            Some(&log),
+        );
+        writeln!(out, "{}", describe(n, &report, &log))?;
+        if let Some(e) = &report.log_error {
+            writeln!(out, "  log incomplete: {e}")?;
+        }
+        let aborted = matches!(report.outcome, Outcome::Abort(_));
+        summary.trials.push(report);
+        if aborted {
+            if n < trials {
+                writeln!(
+                    out,
+                    "stopping after the abort: {} trials not run",
+                    trials - n
+                )?;
+            }
+            break;
+        }
+    }
+    Ok(summary)
+}
+
+/// `check_model`, then `run_trials` on `sensor`.
+pub fn run(
+    config: &RunConfig,
+    options: &RunOptions,
+    sensor: &mut dyn WrenchSource,
+    out: &mut dyn Write,
+) -> Result<RunSummary, RunError> {
+    let model = check_model(config, options.allow_unstable, out)?;
+    run_trials(config, &model, sensor, options.trials, out)
+}
+
+/// One trial as one line.
+fn describe(n: u32, r: &TrialReport, log: &std::path::Path) -> String {
+    let outcome = match &r.outcome {
+        Outcome::Abort(reason) => format!("abort ({reason})"),
+        other => other.name().to_string(),
+    };
+    let depth = if r.depth.is_finite() {
+        format!("{:.2} mm", r.depth * 1e3)
+    } else {
+        "–".into()
+    };
+    let contact = if r.contact.cycles > 0 {
+        format!(
+            "contact |F| mean {:.2} N, peak {:.1} N",
+            r.contact.mean_force(),
+            r.contact.peak_force
+        )
+    } else {
+        "no contact".into()
+    };
+    format!(
+        "trial {n}: {outcome} after {:.2} s, depth {depth}, {contact}; {}",
+        r.duration,
+        log.display()
+    )
+}

@@ -1,0 +1,292 @@
+//! `pegctl run`'s library entry point (`host::controller::run::run`) from a TOML file,
+//! against the virtual cell over real loopback UDP: the virtual FANUC in lock-step with
+//! the physics following its flange, the virtual Mini45 on an in-process CAN bus read
+//! through the shared driver. A whole trial must succeed and be logged; a model that
+//! fails Theorem 1 must be refused before the robot or the sensor is touched.
+
+use std::cell::Cell as Counter;
+use std::net::SocketAddr;
+use std::path::{Path, PathBuf};
+
+use host::controller::config::RunConfig;
+use host::controller::run::{self, RunError, RunOptions, RunSummary};
+use host::controller::{Outcome, PollOnDemand, SensorFault, SensorSample, WrenchSource};
+use host::model::ModelFile;
+use nalgebra::{Isometry3, Matrix4, Matrix6, SMatrix, Translation3};
+use shared::ati::Session;
+use shared::gmr::JointGaussian;
+use tools::cell::{Layout, PhysicsHook};
+use tools::mini45::{LoopbackBus, Mini45Config, SimClock, VirtualMini45};
+use tools::physics::sim::{CellConfig, JointParams};
+use tools::virtual_fanuc::{Clock, Config, Server, VirtualFanuc};
+
+/// The sensor 30 mm out from the flange, as in the example file.
+const SENSOR_MM: f64 = 30.0;
+/// The tip's height above the hole at the start, mm.
+const APPROACH_MM: f64 = 2.0;
+
+/// A constant lateral and tilt admittance of `gain` (mm/s per N; °/s per N·m ÷ 4):
+/// positive yields to the contact, negative pushes into it (fails Theorem 1's (15)).
+fn damper(gain: f64) -> JointGaussian {
+    let mut a = SMatrix::<f64, 4, 6>::zeros();
+    a[(0, 0)] = gain * 1e-3;
+    a[(1, 1)] = gain * 1e-3;
+    a[(2, 3)] = (gain / 4.0).to_radians();
+    a[(3, 4)] = (gain / 4.0).to_radians();
+    JointGaussian::from_admittance(
+        1.0,
+        [0.0; 6],
+        &Matrix6::identity(),
+        &a,
+        [0.0; 4],
+        &(Matrix4::identity() * 1e-8),
+    )
+}
+
+/// The virtual cell: the hole below the robot's home pose, 0.3 mm to the side.
+struct VirtualCell {
+    server: Server,
+    home: Isometry3<f64>,
+    peg_length_mm: f64,
+    sensor: PollOnDemand<LoopbackBus, SimClock>,
+}
+
+fn virtual_cell() -> VirtualCell {
+    let physics = CellConfig {
+        joint: JointParams::soft(),
+        ..CellConfig::default()
+    };
+    let peg_length = physics.geometry.peg_length;
+    let mut robot = VirtualFanuc::new(Config::default());
+    let home = robot.flange();
+    let mut layout = Layout::below(&home, SENSOR_MM * 1e-3, peg_length, APPROACH_MM * 1e-3);
+    // The hole 0.3 mm off the peg's axis: the chamfer catches the tip, the law centres it.
+    layout.hole_in_world *= Translation3::new(0.3e-3, 0.0, 0.0);
+    let cycle = robot.config().cycle.as_secs_f64();
+    let mut hook = PhysicsHook::new(physics, layout, &home, cycle);
+    hook.settle(0.2);
+    let load = hook.load();
+    robot.set_hook(move |c| hook.on_cycle(c));
+    let server = Server::spawn(
+        SocketAddr::from(([127, 0, 0, 1], 0)),
+        Clock::LOCK_STEP,
+        robot,
+    )
+    .expect("the virtual FANUC binds loopback");
+    let clock = SimClock::default();
+    let mini45 = VirtualMini45::new(Mini45Config::default(), Box::new(load)).expect("calibration");
+    let base_id = mini45.config().base_id;
+    let mut session = Session::open(
+        LoopbackBus::new(mini45, clock.clone()),
+        clock,
+        base_id,
+        2_000,
+    )
+    .expect("the virtual Mini45 answers");
+    session.take_bias(32).expect("bias at rest");
+    VirtualCell {
+        server,
+        home,
+        peg_length_mm: peg_length * 1e3,
+        sensor: PollOnDemand::new(session),
+    }
+}
+
+/// A cell configuration for `cell`, written as an engineer would (relative paths).
+fn config_text(cell: &VirtualCell) -> String {
+    let p = cell.home.translation.vector * 1e3;
+    let (lo, hi) = (p.map(|x| x - 100.0), p.map(|x| x + 100.0));
+    format!(
+        r#"
+[robot]
+address = "{address}"
+local = "127.0.0.1:0"
+cycle_ms = 8.0
+start_depth = 3
+status_timeout_ms = 2000.0   # lock-step: a status comes once the physics has run
+
+[sensor]
+interface = "vcan-unused"
+base_id = 0x20
+timeout_us = 2000
+
+[tool]
+sensor_in_flange = [0.0, 0.0, {SENSOR_MM}, 180.0, 0.0, 0.0]
+tip_in_sensor = [0.0, 0.0, -{length}, 0.0, 0.0, 0.0]
+
+[model]
+path = "model.json"
+allow_unstable = false
+
+[task]
+approach_mm = {APPROACH_MM}
+depth_mm = 20.0
+
+[feed]
+speed_mm_s = 10.0
+stop_force_n = 20.0
+
+[limits]
+linear_speed_mm_s = 20.0
+angular_speed_deg_s = 10.0
+linear_accel_mm_s2 = 500.0
+angular_accel_deg_s2 = 286.5
+linear_jerk_mm_s3 = 5000.0
+angular_jerk_deg_s3 = 1146.0
+
+[supervisor]
+max_force_n = 40.0
+max_torque_nm = 3.0
+max_sample_age_ms = 5.0
+workspace_min_mm = [{}, {}, {}]
+workspace_max_mm = [{}, {}, {}]
+
+[trial]
+jam_time_s = 1.0
+jam_progress_mm = 0.1
+timeout_s = 10.0
+contact_force_n = 0.5
+
+[log]
+dir = "trials"
+"#,
+        lo.x,
+        lo.y,
+        lo.z,
+        hi.x,
+        hi.y,
+        hi.z,
+        address = cell.server.local_addr(),
+        length = cell.peg_length_mm,
+    )
+}
+
+/// A fresh folder with `cell.toml` and `model.json` (the mixture `model`).
+fn cell_folder(name: &str, cell: &VirtualCell, model: JointGaussian) -> (PathBuf, RunConfig) {
+    let dir = std::env::temp_dir().join(format!("pegctl-run-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    ModelFile::new("test damper", vec![model])
+        .save(&dir.join("model.json"))
+        .expect("model written");
+    let path = dir.join("cell.toml");
+    std::fs::write(&path, config_text(cell)).expect("config written");
+    let config = RunConfig::load(&path).expect("the config is valid");
+    (dir, config)
+}
+
+/// A sensor that counts how often it is asked.
+struct Counted<'a, S> {
+    inner: &'a mut S,
+    asked: &'a Counter<u64>,
+}
+
+impl<S: WrenchSource> WrenchSource for Counted<'_, S> {
+    fn newest(&mut self) -> Result<SensorSample, SensorFault> {
+        self.asked.set(self.asked.get() + 1);
+        self.inner.newest()
+    }
+}
+
+fn run_once(
+    config: &RunConfig,
+    cell: &mut VirtualCell,
+    allow_unstable: bool,
+    asked: &Counter<u64>,
+) -> (Result<RunSummary, RunError>, String) {
+    let mut out = Vec::new();
+    let mut sensor = Counted {
+        inner: &mut cell.sensor,
+        asked,
+    };
+    let options = RunOptions {
+        trials: 1,
+        allow_unstable,
+    };
+    let result = run::run(config, &options, &mut sensor, &mut out);
+    (result, String::from_utf8_lossy(&out).into_owned())
+}
+
+#[test]
+fn one_trial_from_a_config_file_succeeds_and_is_logged() {
+    let mut cell = virtual_cell();
+    let (dir, config) = cell_folder("success", &cell, damper(2.0));
+    let asked = Counter::new(0);
+    let (result, out) = run_once(&config, &mut cell, false, &asked);
+    let summary = result.unwrap_or_else(|e| panic!("{e}\n{out}"));
+    assert!(out.contains("STABLE: every condition"), "{out}");
+    assert_eq!(summary.trials.len(), 1);
+    let t = &summary.trials[0];
+    assert_eq!(t.outcome, Outcome::Success, "{out}");
+    assert!(!summary.aborted());
+    assert!(
+        t.depth >= 20e-3 && t.duration > 2.2 && t.duration < 2.6,
+        "{out}"
+    );
+    assert!(
+        t.contact.peak_force > 0.5 && t.contact.peak_force < 40.0,
+        "{out}"
+    );
+    assert!(out.contains("trial 1: success after"), "{out}");
+    // Every motion command and the final hold reached the robot.
+    assert_eq!(cell.server.robot().stats().commands, t.cycles + 1);
+    assert_eq!(asked.get(), t.trace.len() as u64);
+    let log = dir.join("trials").join("trial-1.log");
+    let read = host::record::read_log(&log).expect("the trial log reads back");
+    assert!(read.report.is_clean(), "{}", read.report.summary());
+    assert!(matches!(
+        read.records.last(),
+        Some(host::record::Record::End { summary, .. }) if summary.starts_with("success")
+    ));
+
+    // Run again into the same log folder: refused before the robot is touched.
+    let statuses = cell.server.robot().stats().statuses;
+    let (again, out) = run_once(&config, &mut cell, false, &asked);
+    match again {
+        Err(RunError::Log { path, reason }) => {
+            assert!(
+                path.ends_with("trial-1.log") && reason.contains("exists"),
+                "{path}: {reason}"
+            )
+        }
+        other => panic!("expected the log refusal, got {other:?}\n{out}"),
+    }
+    assert_eq!(cell.server.robot().stats().statuses, statuses);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_model_that_fails_theorem_1_is_refused_unless_overridden() {
+    let mut cell = virtual_cell();
+    let (dir, config) = cell_folder("unstable", &cell, damper(-2.0));
+    let asked = Counter::new(0);
+    let (result, out) = run_once(&config, &mut cell, false, &asked);
+    match result {
+        Err(RunError::Unstable { path }) => assert!(Path::new(&path).ends_with("model.json")),
+        other => panic!("expected the refusal, got {other:?}\n{out}"),
+    }
+    // The report is printed either way; nothing reached the robot or the sensor.
+    assert!(
+        out.contains("FAILS") && out.contains("NOT SHOWN STABLE"),
+        "{out}"
+    );
+    let stats = cell.server.robot().stats();
+    assert_eq!((stats.statuses, stats.commands), (0, 0));
+    assert_eq!(asked.get(), 0);
+    assert!(
+        !dir.join("trials").exists(),
+        "no log folder for a refused run"
+    );
+
+    // The explicit override lets it run (how it ends is the model's business).
+    let (result, out) = run_once(&config, &mut cell, true, &asked);
+    let summary = result.unwrap_or_else(|e| panic!("{e}\n{out}"));
+    assert!(
+        out.contains("WARNING") && out.contains("--allow-unstable"),
+        "{out}"
+    );
+    assert_eq!(summary.trials.len(), 1);
+    assert!(asked.get() > 0);
+    assert!(dir.join("trials").join("trial-1.log").exists());
+    let _ = std::fs::remove_dir_all(&dir);
+}

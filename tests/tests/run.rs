@@ -193,6 +193,7 @@ fn run_once(
     cell: &mut VirtualCell,
     allow_unstable: bool,
     asked: &Counter<u64>,
+    trials: u32,
 ) -> (Result<RunSummary, RunError>, String) {
     let mut out = Vec::new();
     let mut sensor = Counted {
@@ -200,7 +201,7 @@ fn run_once(
         asked,
     };
     let options = RunOptions {
-        trials: 1,
+        trials,
         allow_unstable,
     };
     let result = run::run(config, &options, &mut sensor, &mut out);
@@ -212,7 +213,7 @@ fn one_trial_from_a_config_file_succeeds_and_is_logged() {
     let mut cell = virtual_cell();
     let (dir, config) = cell_folder("success", &cell, damper(2.0));
     let asked = Counter::new(0);
-    let (result, out) = run_once(&config, &mut cell, false, &asked);
+    let (result, out) = run_once(&config, &mut cell, false, &asked, 1);
     let summary = result.unwrap_or_else(|e| panic!("{e}\n{out}"));
     assert!(out.contains("STABLE: every condition"), "{out}");
     assert_eq!(summary.trials.len(), 1);
@@ -241,7 +242,7 @@ fn one_trial_from_a_config_file_succeeds_and_is_logged() {
 
     // Run again into the same log folder: refused before the robot is touched.
     let statuses = cell.server.robot().stats().statuses;
-    let (again, out) = run_once(&config, &mut cell, false, &asked);
+    let (again, out) = run_once(&config, &mut cell, false, &asked, 1);
     match again {
         Err(RunError::Log { path, reason }) => {
             assert!(
@@ -260,7 +261,7 @@ fn a_model_that_fails_theorem_1_is_refused_unless_overridden() {
     let mut cell = virtual_cell();
     let (dir, config) = cell_folder("unstable", &cell, damper(-2.0));
     let asked = Counter::new(0);
-    let (result, out) = run_once(&config, &mut cell, false, &asked);
+    let (result, out) = run_once(&config, &mut cell, false, &asked, 1);
     match result {
         Err(RunError::Unstable { path }) => assert!(Path::new(&path).ends_with("model.json")),
         other => panic!("expected the refusal, got {other:?}\n{out}"),
@@ -279,7 +280,7 @@ fn a_model_that_fails_theorem_1_is_refused_unless_overridden() {
     );
 
     // The explicit override lets it run (how it ends is the model's business).
-    let (result, out) = run_once(&config, &mut cell, true, &asked);
+    let (result, out) = run_once(&config, &mut cell, true, &asked, 1);
     let summary = result.unwrap_or_else(|e| panic!("{e}\n{out}"));
     assert!(
         out.contains("WARNING") && out.contains("--allow-unstable"),
@@ -288,5 +289,33 @@ fn a_model_that_fails_theorem_1_is_refused_unless_overridden() {
     assert_eq!(summary.trials.len(), 1);
     assert!(asked.get() > 0);
     assert!(dir.join("trials").join("trial-1.log").exists());
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn between_trials_the_peg_is_retracted_to_the_start_pose() {
+    let mut cell = virtual_cell();
+    let (dir, config) = cell_folder("two", &cell, damper(2.0));
+    let asked = Counter::new(0);
+    let (result, out) = run_once(&config, &mut cell, false, &asked, 2);
+    let summary = result.unwrap_or_else(|e| panic!("{e}\n{out}"));
+    assert!(out.contains("retract: back at the start pose"), "{out}");
+    assert_eq!(summary.trials.len(), 2, "{out}");
+    for t in &summary.trials {
+        assert_eq!(t.outcome, Outcome::Success, "{out}");
+    }
+    assert!(summary.retract_abort.is_none() && !summary.aborted());
+    // The robot ends the second trial where it ended the first: the same depth below
+    // the same start pose.
+    let (a, b) = (&summary.trials[0], &summary.trials[1]);
+    assert!(
+        (a.depth - b.depth).abs() < 0.2e-3,
+        "{} vs {}",
+        a.depth,
+        b.depth
+    );
+    for n in [1, 2] {
+        assert!(dir.join("trials").join(format!("trial-{n}.log")).exists());
+    }
     let _ = std::fs::remove_dir_all(&dir);
 }

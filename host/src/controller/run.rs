@@ -5,8 +5,8 @@
 //!              unless model.allow_unstable or --allow-unstable
 //! open_sensor: the Mini45 on SocketCAN, bias from the file or taken at rest, the 1 kHz poller
 //! run_trials:  settings checked, Stream Motion client bound, limit tables fetched, then per
-//!              trial run_trial → <log dir>/trial-<n>.log and one line printed; the run stops at
-//!              the first abort
+//!              trial run_trial → <log dir>/trial-<n>.log and one line printed; between trials
+//!              the retract back to trial 1's start pose; the run stops at the first abort
 //! ```
 //! [`run`] is `check_model` then `run_trials` with a sensor the caller opened, so a test
 //! can pass the virtual cell's. Nothing is commanded before every check has passed, and
@@ -16,17 +16,19 @@ use std::io::Write;
 use std::path::PathBuf;
 use std::time::Duration;
 
-use nalgebra::Isometry3;
+use nalgebra::{Isometry3, Translation3, Vector3};
 use shared::gmr::CellGmr;
 use socketcan::CanSocket;
 
 use super::config::RunConfig;
-use super::insertion::{Insertion, Outcome};
+use super::insertion::{Insertion, InsertionSettings, Outcome};
 use super::poller::{PERIOD, Poller};
-use super::trial::{TrialReport, WrenchSource, run_trial};
+use super::supervisor::{StopReason, Supervisor};
+use super::trial::{TrialReport, WrenchSource, drain, run_trial};
 use crate::model::{ModelError, ModelFile};
 use crate::sensor::{BiasFile, SensorError, SystemClock};
-use crate::stream_motion::{Client, Fault};
+use crate::stream_motion::profile::{Bounds, LinearMove};
+use crate::stream_motion::{Client, Fault, Target, wire};
 
 /// What the command line adds to the file.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -78,14 +80,18 @@ impl CheckedModel {
 #[derive(Debug, Default)]
 pub struct RunSummary {
     pub trials: Vec<TrialReport>,
+    /// The retract after trial `n` was stopped, and why.
+    pub retract_abort: Option<(u32, StopReason)>,
 }
 
 impl RunSummary {
-    /// True if a trial ended in an abort.
+    /// True if a trial, or a retract between trials, ended in an abort.
     pub fn aborted(&self) -> bool {
-        self.trials
-            .iter()
-            .any(|t| matches!(t.outcome, Outcome::Abort(_)))
+        self.retract_abort.is_some()
+            || self
+                .trials
+                .iter()
+                .any(|t| matches!(t.outcome, Outcome::Abort(_)))
     }
 }
 
@@ -211,12 +217,30 @@ pub fn run_trials(
         .fetch_limits()
         .map_err(|e: Fault| robot(format!("limit tables: {e}")))?;
     let mut summary = RunSummary::default();
+    let mut home = None;
     for n in 1..=trials {
+        if let Some(start) = home.filter(|_| n > 1) {
+            match retract(&mut client, sensor, &settings, &start) {
+                Ok(seconds) => writeln!(out, "retract: back at the start pose in {seconds:.2} s")?,
+                Err(reason) => {
+                    writeln!(
+                        out,
+                        "retract after trial {}: abort ({reason}); stopping",
+                        n - 1
+                    )?;
+                    summary.retract_abort = Some((n - 1, reason));
+                    break;
+                }
+            }
+        }
         let log = trial_log(config, n);
         let report = run_trial(
             &mut client,
             sensor,
-            |flange| Insertion::new(model.gmr.clone(), settings, flange),
+            |flange| {
+                home.get_or_insert(*flange);
+                Insertion::new(model.gmr.clone(), settings, flange)
+            },
             &format!("trial-{n}"),
             Some(&log),
         );
@@ -238,6 +262,70 @@ pub fn run_trials(
         }
     }
     Ok(summary)
+}
+
+/// Back to `start` (trial 1's start flange pose) after a trial that did not abort: out
+/// of the hole along the peg's own axis to the start height, then to the start pose, both
+/// jerk-limited straight lines within the configured limits, every cycle supervised as in
+/// a trial (sensor sample, tip load, workspace). Returns the time it took, s.
+fn retract(
+    client: &mut Client,
+    sensor: &mut dyn WrenchSource,
+    settings: &InsertionSettings,
+    start: &Isometry3<f64>,
+) -> Result<f64, StopReason> {
+    let status = client.start().map_err(StopReason::Robot)?;
+    let here = wire::pose_from_wire(&status.cartesian);
+    let tip_in_flange = settings.tip_in_flange();
+    let (tip, start_tip) = (here * tip_in_flange, start * tip_in_flange);
+    // The tip's z points up the peg; the insertion went down the start tip's z.
+    let rise = (start_tip.translation.vector - tip.translation.vector)
+        .dot(&(start_tip.rotation * Vector3::z()))
+        .max(0.0);
+    let out_of_hole = Translation3::from(tip.rotation * Vector3::z() * rise) * here;
+    let l = &settings.limits;
+    let linear = Bounds {
+        speed: f64::from(l.linear_speed),
+        acceleration: f64::from(l.linear_accel),
+        jerk: settings.jerk.0,
+    };
+    let angular = Bounds {
+        speed: f64::from(l.angular_speed),
+        acceleration: f64::from(l.angular_accel),
+        jerk: settings.jerk.1,
+    };
+    let dt = settings.cycle;
+    let poses: Vec<Isometry3<f64>> = [(here, out_of_hole), (out_of_hole, *start)]
+        .into_iter()
+        .flat_map(|(from, to)| {
+            let line = LinearMove::new(from, to, linear, angular);
+            let cycles = (line.duration() / dt).ceil().max(1.0) as usize;
+            (1..=cycles).map(move |k| line.at(k as f64 * dt))
+        })
+        .collect();
+    let supervisor = Supervisor::new(settings.supervisor);
+    for (k, pose) in poses.iter().enumerate() {
+        let checked = supervisor
+            .sample(&sensor.newest())
+            .and_then(|w| {
+                let at_tip = settings.sensor_to_tip.wrench(&w);
+                supervisor.load(&at_tip.force, &at_tip.torque)
+            })
+            .and_then(|()| supervisor.setpoint(pose));
+        if let Err(reason) = checked {
+            let _ = client.stop();
+            return Err(reason);
+        }
+        let last = k + 1 == poses.len();
+        client
+            .send(Target::Cartesian(*pose), last)
+            .map_err(StopReason::Robot)?;
+        if !last {
+            client.next_status().map_err(StopReason::Robot)?;
+        }
+    }
+    drain(client)?;
+    Ok(poses.len() as f64 * dt)
 }
 
 /// `check_model`, then `run_trials` on `sensor`.

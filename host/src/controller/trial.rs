@@ -214,17 +214,26 @@ fn finish(client: &mut Client, insertion: &Insertion, outcome: Outcome) -> Outco
     if let Err(fault) = client.send(Target::Cartesian(insertion.flange()), true) {
         return Outcome::Abort(StopReason::Robot(fault));
     }
+    match drain(client) {
+        Ok(()) => outcome,
+        Err(reason) => Outcome::Abort(reason),
+    }
+}
+
+/// After the last-data command: the robot's statuses until it has executed it, then
+/// the stop that ends the session.
+pub(super) fn drain(client: &mut Client) -> Result<(), StopReason> {
     // The buffer holds a few commands; it drains within its capacity of cycles.
     for _ in 0..2 * crate::stream_motion::rules::BUFFER_CAPACITY {
         match client.next_status() {
             Ok(_) if client.state() == State::Finished => {
                 let _ = client.stop();
-                return outcome;
+                return Ok(());
             }
             Ok(_) => {}
-            Err(fault) => return Outcome::Abort(StopReason::Robot(fault)),
+            Err(fault) => return Err(StopReason::Robot(fault)),
         }
     }
     let _ = client.stop();
-    Outcome::Abort(StopReason::Unfinished)
+    Err(StopReason::Unfinished)
 }

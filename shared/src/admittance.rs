@@ -157,6 +157,16 @@ impl<const N: usize> AdmittanceLaw<N> {
         &self.last
     }
 
+    /// Replaces the feed law (a feed scheduled along the insertion); the limits and
+    /// the previous command stay.
+    pub fn set_feed(&mut self, feed: FeedLaw) -> Result<(), ConfigError> {
+        if !positive(feed.feed_speed) || !positive(feed.stop_force) {
+            return Err(ConfigError::FeedLaw);
+        }
+        self.feed = feed;
+        Ok(())
+    }
+
     /// Forgets the previous command: the next one accelerates from rest.
     pub fn reset(&mut self) {
         self.last = Twist::zero();

@@ -11,7 +11,7 @@ use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
 
-use host::controller::Outcome;
+use host::controller::{FeedSchedule, InsertionSettings, Outcome};
 use host::learn::structure::{AdmittanceCap, cap_admittance};
 use host::model::ModelFile;
 use host::plot::{Series, panels};
@@ -40,6 +40,8 @@ pub struct DemoOptions {
     pub jobs: usize,
     /// Loop gain `A k τ` the capped models are held to (≤ 1/e: no overshoot).
     pub cap_margin: f64,
+    /// Trials per point of the clearance and friction sweeps (0: no sweeps).
+    pub sweep_trials: u64,
     /// Output folder.
     pub out: PathBuf,
     /// Draw a progress bar (on a terminal).
@@ -55,6 +57,7 @@ impl Default for DemoOptions {
             held_out: 10,
             jobs: 2,
             cap_margin: 0.3,
+            sweep_trials: 10,
             out: PathBuf::from("out/demo"),
             progress: true,
         }
@@ -99,13 +102,30 @@ pub const CONDITIONS: [Condition; 4] = [
     },
 ];
 
-/// The controllers every condition runs, in the table's order.
-pub const CONTROLLERS: [&str; 4] = [
+/// The controllers every condition runs, in the table's order. The last is beyond the
+/// paper: the capped model with a feed scheduled by depth ([`FeedSchedule::FAST`]).
+pub const CONTROLLERS: [&str; 5] = [
     "feed only",
     "constant admittance (K = 1, capped)",
     "learned GMR (K = 15), as learned",
     "learned GMR (K = 15), capped",
+    "learned GMR, capped, scheduled feed",
 ];
+
+/// The task settings of controller `index` in [`CONTROLLERS`]: the paper's, or the
+/// scheduled feed (20 mm/s below the contact zone, so the speed limit goes to 30 mm/s).
+fn task_settings(index: usize) -> impl Fn(&mut InsertionSettings) + Sync {
+    move |s: &mut InsertionSettings| {
+        if index == 4 {
+            s.schedule = Some(FeedSchedule::FAST);
+            s.limits.linear_speed = 0.030;
+        }
+    }
+}
+
+/// The clearances (diametral, m) and friction coefficients the sweeps run.
+pub const CLEARANCES: [f64; 5] = [0.0, 10e-6, 20e-6, 30e-6, 42e-6];
+pub const FRICTIONS: [f64; 5] = [0.2, 0.4, 0.6, 0.8, 1.0];
 
 /// One row of the table.
 #[derive(Clone, Debug)]
@@ -116,9 +136,20 @@ pub struct Row {
     pub trials: Vec<CellTrial>,
 }
 
+/// One point of a sweep: condition (a), the capped model, one physical parameter changed.
+#[derive(Clone, Debug)]
+pub struct SweepPoint {
+    /// "clearance" or "friction".
+    pub parameter: &'static str,
+    /// Diametral clearance in µm, or μ.
+    pub value: f64,
+    pub summary: Summary,
+}
+
 /// What the demo produced.
 pub struct DemoReport {
     pub rows: Vec<Row>,
+    pub sweeps: Vec<SweepPoint>,
     /// The table in Markdown, the paper's rows last.
     pub markdown: String,
     /// Wall time of teaching and of the trials, s.
@@ -160,9 +191,13 @@ pub fn loop_delay(cell: &CellConfig, cycle: f64, start_depth: usize) -> f64 {
         + cycle / 2.0
 }
 
-/// Runs `count` trials of `condition` with `gmr` on `jobs` threads, in index order.
+/// Runs `count` trials of `condition` with `gmr` in `cell`, the task settings changed
+/// by `adjust`, on `jobs` threads, in index order.
+#[allow(clippy::too_many_arguments)]
 fn run_condition(
     gmr: &CellGmr,
+    cell: CellConfig,
+    adjust: &(dyn Fn(&mut InsertionSettings) + Sync),
     condition: &Condition,
     seed: u64,
     count: u64,
@@ -186,9 +221,8 @@ fn run_condition(
                             condition.offset_mm * 1e-3,
                             condition.tilt_deg.to_radians(),
                         );
-                        let trial =
-                            trials::run(gmr, trial_cell(), &m, |_| {}, None, Default::default())
-                                .map_err(|e| e.to_string());
+                        let trial = trials::run(gmr, cell, &m, adjust, None, Default::default())
+                            .map_err(|e| e.to_string());
                         bar.inc(1);
                         done.push((k, trial));
                     }
@@ -261,7 +295,42 @@ fn markdown(rows: &[Row]) -> String {
     md
 }
 
-fn json(rows: &[Row], options: &DemoOptions) -> serde_json::Value {
+/// The sweeps as a second table.
+fn sweep_markdown(sweeps: &[SweepPoint], cell: &CellConfig) -> String {
+    let mut md = format!(
+        "\nBeyond the paper: condition (a), {}, one parameter changed (nominal: {:.0} µm clearance, μ = {}):\n\n",
+        CONTROLLERS[3],
+        (cell.geometry.hole_diameter - cell.geometry.peg_diameter) * 1e6,
+        cell.contact.friction
+    );
+    let _ = writeln!(
+        md,
+        "| sweep | value | success % | avg cycle s | avg contact F N | avg contact M N·m | peak F N | failures |"
+    );
+    let _ = writeln!(md, "|---|---:|---:|---:|---:|---:|---:|---|");
+    for p in sweeps {
+        let s = &p.summary;
+        let value = if p.parameter == "clearance" {
+            format!("{:.0} µm", p.value)
+        } else {
+            format!("μ = {:.1}", p.value)
+        };
+        let _ = writeln!(
+            md,
+            "| {} | {value} | {:.0} | {:.2} | {:.2} | {:.3} | {:.1} | {} |",
+            p.parameter,
+            s.success_rate(),
+            s.cycle_time,
+            s.contact_force,
+            s.contact_torque,
+            s.peak_force,
+            s.failure_text()
+        );
+    }
+    md
+}
+
+fn json(rows: &[Row], sweeps: &[SweepPoint], options: &DemoOptions) -> serde_json::Value {
     let rows: Vec<_> = rows
         .iter()
         .map(|r| {
@@ -281,6 +350,12 @@ fn json(rows: &[Row], options: &DemoOptions) -> serde_json::Value {
         "seed": options.seed, "trials_per_row": options.trials,
         "demonstrations": options.demos, "misalignment": "uniform per axis",
         "rows": rows,
+        "sweeps": sweeps.iter().map(|p| serde_json::json!({
+            "parameter": p.parameter, "value": p.value, "trials": p.summary.trials,
+            "success_rate": p.summary.success_rate(), "cycle_time_s": p.summary.cycle_time,
+            "contact_force_n": p.summary.contact_force, "peak_force_n": p.summary.peak_force,
+            "failures": p.summary.failures,
+        })).collect::<Vec<_>>(),
     })
 }
 
@@ -385,14 +460,35 @@ pub fn run(options: &DemoOptions) -> Result<DemoReport, Error> {
         "the learned model within the loop's admittance cap",
         cap_admittance(&taught.mixture, &cap)?,
     )?;
-    let models = [feed_only()?, single, taught.gmr.clone(), capped];
+    // The scheduled feed's fastest speed sets the feed row Theorem 1 is checked with.
+    let fast_feed = shared::admittance::FeedLaw {
+        feed_speed: FeedSchedule::FAST.max_speed(shared::admittance::FeedLaw::default().feed_speed),
+        ..Default::default()
+    };
+    let (fast_report, _) = host::report::stability(
+        &capped,
+        &fast_feed,
+        &host::report::StabilitySettings::default(),
+    );
+    if !fast_report.holds() {
+        return Err("the capped model fails Theorem 1 with the scheduled feed".into());
+    }
+    let models = [
+        feed_only()?,
+        single,
+        taught.gmr.clone(),
+        capped.clone(),
+        capped,
+    ];
     let teach_time = started.elapsed().as_secs_f64();
 
     println!(
         "\n== insertion: {} trials per condition and controller, misalignment uniform per axis, {} jobs",
         options.trials, options.jobs
     );
-    let total = (CONDITIONS.len() * models.len()) as u64 * options.trials;
+    let sweep_points = (CLEARANCES.len() + FRICTIONS.len()) as u64;
+    let total = (CONDITIONS.len() * models.len()) as u64 * options.trials
+        + sweep_points * options.sweep_trials;
     let bar = if options.progress {
         ProgressBar::new(total).with_style(
             ProgressStyle::with_template(
@@ -406,9 +502,11 @@ pub fn run(options: &DemoOptions) -> Result<DemoReport, Error> {
     let trial_start = Instant::now();
     let mut rows = Vec::new();
     for condition in CONDITIONS {
-        for (controller, gmr) in CONTROLLERS.iter().zip(&models) {
+        for (k, (controller, gmr)) in CONTROLLERS.iter().zip(&models).enumerate() {
             let trials = run_condition(
                 gmr,
+                trial_cell(),
+                &task_settings(k),
                 &condition,
                 options.seed,
                 options.trials,
@@ -423,17 +521,57 @@ pub fn run(options: &DemoOptions) -> Result<DemoReport, Error> {
             });
         }
     }
+    // Beyond the paper: condition (a) with the capped model across the H7/h7 band and
+    // the plausible range of dry aluminium friction.
+    let mut sweeps = Vec::new();
+    if options.sweep_trials > 0 {
+        let points = CLEARANCES
+            .iter()
+            .map(|&c| ("clearance", c * 1e6, c, None))
+            .chain(
+                FRICTIONS
+                    .iter()
+                    .map(|&mu| ("friction", mu, f64::NAN, Some(mu))),
+            );
+        for (parameter, value, clearance, friction) in points {
+            let mut cell = trial_cell();
+            if clearance.is_finite() {
+                cell.geometry.peg_diameter = cell.geometry.hole_diameter - clearance;
+            }
+            if let Some(mu) = friction {
+                cell.contact.friction = mu;
+            }
+            let trials = run_condition(
+                &models[3],
+                cell,
+                &task_settings(3),
+                &CONDITIONS[0],
+                options.seed,
+                options.sweep_trials,
+                options.jobs,
+                &bar,
+            )?;
+            sweeps.push(SweepPoint {
+                parameter,
+                value,
+                summary: Summary::of(&trials),
+            });
+        }
+    }
     bar.finish_and_clear();
     let trial_time = trial_start.elapsed().as_secs_f64();
 
-    let markdown = markdown(&rows);
+    let mut markdown = markdown(&rows);
+    if !sweeps.is_empty() {
+        markdown.push_str(&sweep_markdown(&sweeps, &trial_cell()));
+    }
     println!("\n{markdown}");
     std::fs::create_dir_all(out)?;
     let mut files = vec![out.join("table1.md"), out.join("table1.json")];
     std::fs::write(&files[0], &markdown)?;
     std::fs::write(
         &files[1],
-        serde_json::to_string_pretty(&json(&rows, options))?,
+        serde_json::to_string_pretty(&json(&rows, &sweeps, options))?,
     )?;
     if let Some(samples) = &taught.held_out_first {
         let path = out.join("fig10.png");
@@ -477,6 +615,7 @@ pub fn run(options: &DemoOptions) -> Result<DemoReport, Error> {
     );
     Ok(DemoReport {
         rows,
+        sweeps,
         markdown,
         teach_time,
         trial_time,

@@ -453,6 +453,8 @@ impl RunConfig {
                 workspace_min: mm(v.workspace_min_mm),
                 workspace_max: mm(v.workspace_max_mm),
             },
+            // The paper's feed law; a feed schedule is not configurable yet.
+            schedule: None,
         }
     }
 }

@@ -50,6 +50,48 @@ pub struct InsertionSettings {
     pub contact_force: f32,
     /// The safety limits.
     pub supervisor: SupervisorLimits,
+    /// A feed speed that varies with depth (beyond the paper); `None`: the feed law's.
+    pub schedule: Option<FeedSchedule>,
+}
+
+/// The feed speed by depth: slow through the zone where the peg meets the chamfer and
+/// the bore's edge (the force overshoots by the speed times the loop delay), fast below
+/// it, where the feed law still slows it as the axial force grows.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FeedSchedule {
+    /// Depths (m, below the top face) between which the peg goes slowly.
+    pub contact_zone: (f64, f64),
+    /// Feed speed there, m/s.
+    pub contact_speed: f32,
+    /// Feed speed below it, m/s.
+    pub deep_speed: f32,
+}
+
+impl FeedSchedule {
+    /// From 0.5 mm above the top face to 2 mm below it (the 1 mm chamfer and the first
+    /// millimetre of the bore, where two-point contact begins at a degree of tilt):
+    /// 4 mm/s; then 20 mm/s.
+    pub const FAST: FeedSchedule = FeedSchedule {
+        contact_zone: (-0.5e-3, 2e-3),
+        contact_speed: 0.004,
+        deep_speed: 0.020,
+    };
+
+    /// The feed speed at `depth`, given the free-space speed above the zone.
+    pub fn speed(&self, depth: f64, above: f32) -> f32 {
+        if depth < self.contact_zone.0 {
+            above
+        } else if depth <= self.contact_zone.1 {
+            self.contact_speed
+        } else {
+            self.deep_speed
+        }
+    }
+
+    /// The fastest speed it commands, for the stability check's feed row.
+    pub fn max_speed(&self, above: f32) -> f32 {
+        above.max(self.contact_speed).max(self.deep_speed)
+    }
 }
 
 impl InsertionSettings {
@@ -76,6 +118,7 @@ impl InsertionSettings {
             timeout: 10.0,
             contact_force: 0.5,
             supervisor: SupervisorLimits::around(start, 0.1),
+            schedule: None,
         }
     }
 
@@ -278,6 +321,15 @@ impl Insertion {
         self.supervisor
             .load(&tip_wrench.force, &tip_wrench.torque)?;
         let dt = self.settings.cycle;
+        if let Some(schedule) = &self.settings.schedule {
+            let feed = FeedLaw {
+                feed_speed: schedule.speed(self.depth(), self.settings.feed.feed_speed),
+                ..self.settings.feed
+            };
+            self.law
+                .set_feed(feed)
+                .map_err(|e| StopReason::Law(format!("feed schedule: {e:?}")))?;
+        }
         let target = self
             .law
             .step(&tip_wrench, dt as f32)

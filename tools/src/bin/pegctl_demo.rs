@@ -28,6 +28,9 @@ struct Args {
     /// Loop gain `A k τ` the capped models are held to (≤ 1/e: no overshoot).
     #[arg(long, default_value_t = DemoOptions::default().cap_margin)]
     cap_margin: f64,
+    /// Trials per point of the clearance and friction sweeps (0: none).
+    #[arg(long, default_value_t = DemoOptions::default().sweep_trials)]
+    sweep_trials: u64,
     /// Output folder.
     #[arg(long, default_value = "out/demo")]
     out: PathBuf,
@@ -41,6 +44,7 @@ fn main() -> ExitCode {
         demos: a.demos,
         jobs: a.jobs,
         cap_margin: a.cap_margin,
+        sweep_trials: a.sweep_trials,
         out: a.out,
         ..DemoOptions::default()
     };

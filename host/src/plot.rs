@@ -60,6 +60,8 @@ pub fn panels(
         RGBColor(214, 39, 40),
         RGBColor(44, 160, 44),
         RGBColor(148, 103, 189),
+        RGBColor(255, 127, 14),
+        RGBColor(140, 86, 75),
     ];
     for (area, (y_label, series)) in root
         .split_evenly((panels.len().max(1), 1))

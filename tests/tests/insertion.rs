@@ -208,3 +208,27 @@ fn a_lost_link_ends_the_trial_as_a_robot_fault() {
     }
     assert_eq!(t.robot_commands, 20);
 }
+
+#[test]
+fn a_trial_is_reproducible_bit_for_bit() {
+    let start = Misalignment {
+        offset: [0.4e-3, -0.3e-3],
+        tilt: [0.5f64.to_radians(), -0.3f64.to_radians()],
+    };
+    let run = || {
+        trials::run(
+            &damper(),
+            cell(),
+            &start,
+            |_| {},
+            None,
+            Injection::default(),
+        )
+        .expect("the cell starts")
+    };
+    let (a, b) = (run(), run());
+    assert!(a.report.trace.len() > 100);
+    assert_eq!(a.report.outcome, b.report.outcome);
+    assert_eq!(a.report.trace, b.report.trace, "every cycle identical");
+    assert_eq!(a.true_depth.to_bits(), b.true_depth.to_bits());
+}

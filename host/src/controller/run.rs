@@ -365,3 +365,64 @@ fn describe(n: u32, r: &TrialReport, log: &std::path::Path) -> String {
         log.display()
     )
 }
+
+#[cfg(test)]
+mod tests {
+    use std::path::Path;
+
+    use super::*;
+
+    /// `cell.toml`'s example with the model at `model` and `allow_unstable` as given.
+    fn config(model: &Path, allow_unstable: bool) -> RunConfig {
+        let text = include_str!("../../examples/cell.toml")
+            .replace(
+                "path = \"model.json\"",
+                &format!("path = {:?}", model.display().to_string()),
+            )
+            .replace(
+                "allow_unstable = false",
+                &format!("allow_unstable = {allow_unstable}"),
+            );
+        RunConfig::parse(&text, Path::new("/"), "cell.toml").expect("valid")
+    }
+
+    #[test]
+    fn the_files_allow_unstable_lets_a_failing_model_past_with_a_warning() {
+        // The synthetic model with every damper's sign flipped (the cross-covariance
+        // negated: still positive definite, but each A^i now pushes into the contact).
+        let flipped: Vec<_> = crate::model::synthetic_mixture(1)
+            .into_iter()
+            .map(|mut g| {
+                for i in 0..6 {
+                    for j in 6..g.mean.len() {
+                        g.covariance[i][j] = -g.covariance[i][j];
+                        g.covariance[j][i] = -g.covariance[j][i];
+                    }
+                }
+                g
+            })
+            .collect();
+        let dir = std::env::temp_dir().join(format!("run-unit-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("temp dir");
+        let path = dir.join("unstable.json");
+        ModelFile::new("unstable", flipped)
+            .save(&path)
+            .expect("saved");
+
+        let mut out = Vec::new();
+        let refused = check_model(&config(&path, false), false, &mut out);
+        assert!(matches!(refused, Err(RunError::Unstable { .. })));
+        let text = String::from_utf8_lossy(&out).into_owned();
+        assert!(text.contains("(15)") && text.contains("FAILS"), "{text}");
+
+        let mut out = Vec::new();
+        let allowed = check_model(&config(&path, true), false, &mut out).expect("let past");
+        assert!(!allowed.stable);
+        let text = String::from_utf8_lossy(&out).into_owned();
+        assert!(
+            text.contains("WARNING") && text.contains("model.allow_unstable"),
+            "{text}"
+        );
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}

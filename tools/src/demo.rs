@@ -11,7 +11,7 @@ use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
 
-use host::controller::{FeedSchedule, InsertionSettings, Outcome};
+use host::controller::{FeedSchedule, InsertionSettings, Outcome, SearchSettings};
 use host::learn::structure::{AdmittanceCap, cap_admittance};
 use host::model::ModelFile;
 use host::plot::{Series, panels};
@@ -102,24 +102,30 @@ pub const CONDITIONS: [Condition; 4] = [
     },
 ];
 
-/// The controllers every condition runs, in the table's order. The last is beyond the
-/// paper: the capped model with a feed scheduled by depth ([`FeedSchedule::FAST`]).
-pub const CONTROLLERS: [&str; 5] = [
+/// The controllers every condition runs, in the table's order. The last two are beyond
+/// the paper: the capped model with a feed scheduled by depth ([`FeedSchedule::FAST`]),
+/// and with a spiral search when the tip lands on the top face
+/// ([`SearchSettings::CHAMFER_1MM`]).
+pub const CONTROLLERS: [&str; 6] = [
     "feed only",
     "constant admittance (K = 1, capped)",
     "learned GMR (K = 15), as learned",
     "learned GMR (K = 15), capped",
     "learned GMR, capped, scheduled feed",
+    "learned GMR, capped, spiral search",
 ];
 
-/// The task settings of controller `index` in [`CONTROLLERS`]: the paper's, or the
-/// scheduled feed (20 mm/s below the contact zone, so the speed limit goes to 30 mm/s).
+/// The task settings of controller `index` in [`CONTROLLERS`]: the paper's, the
+/// scheduled feed (20 mm/s below the contact zone, so the speed limit goes to 30 mm/s),
+/// or the search.
 fn task_settings(index: usize) -> impl Fn(&mut InsertionSettings) + Sync {
-    move |s: &mut InsertionSettings| {
-        if index == 4 {
+    move |s: &mut InsertionSettings| match index {
+        4 => {
             s.schedule = Some(FeedSchedule::FAST);
             s.limits.linear_speed = 0.030;
         }
+        5 => s.search = Some(SearchSettings::CHAMFER_1MM),
+        _ => {}
     }
 }
 
@@ -473,10 +479,12 @@ pub fn run(options: &DemoOptions) -> Result<DemoReport, Error> {
     if !fast_report.holds() {
         return Err("the capped model fails Theorem 1 with the scheduled feed".into());
     }
-    let models = [
+    // One model per controller (the array's length is checked against the names).
+    let models: [CellGmr; CONTROLLERS.len()] = [
         feed_only()?,
         single,
         taught.gmr.clone(),
+        capped.clone(),
         capped.clone(),
         capped,
     ];

@@ -453,8 +453,9 @@ impl RunConfig {
                 workspace_min: mm(v.workspace_min_mm),
                 workspace_max: mm(v.workspace_max_mm),
             },
-            // The paper's feed law; a feed schedule is not configurable yet.
+            // The paper's feed law; a feed schedule and a search are not configurable yet.
             schedule: None,
+            search: None,
         }
     }
 }

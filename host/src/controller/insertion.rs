@@ -18,6 +18,7 @@ use shared::admittance::{AdmittanceLaw, FeedLaw, Limits};
 use shared::frames::{Sensor, Tip, Transform, Twist};
 use shared::gmr::{CELL_CAPACITY, CellGmr};
 
+use super::search::{Search, SearchSettings};
 use super::supervisor::{SensorFault, SensorSample, StopReason, Supervisor, SupervisorLimits};
 
 /// Everything one insertion is configured with.
@@ -52,6 +53,8 @@ pub struct InsertionSettings {
     pub supervisor: SupervisorLimits,
     /// A feed speed that varies with depth (beyond the paper); `None`: the feed law's.
     pub schedule: Option<FeedSchedule>,
+    /// A spiral search when the tip lands on the top face (beyond the paper).
+    pub search: Option<SearchSettings>,
 }
 
 /// The feed speed by depth: slow through the zone where the peg meets the chamfer and
@@ -119,6 +122,7 @@ impl InsertionSettings {
             contact_force: 0.5,
             supervisor: SupervisorLimits::around(start, 0.1),
             schedule: None,
+            search: None,
         }
     }
 
@@ -218,6 +222,7 @@ pub struct Insertion {
     /// The deepest point so far and when the depth last grew by `jam_progress`.
     progress: (f64, f64),
     stats: ContactStats,
+    search: Option<Search>,
 }
 
 /// Why an insertion could not be set up.
@@ -265,6 +270,7 @@ impl Insertion {
             time: 0.0,
             progress: (f64::NEG_INFINITY, 0.0),
             stats: ContactStats::default(),
+            search: settings.search.map(Search::new),
         })
     }
 
@@ -330,10 +336,21 @@ impl Insertion {
                 .set_feed(feed)
                 .map_err(|e| StopReason::Law(format!("feed schedule: {e:?}")))?;
         }
-        let target = self
-            .law
-            .step(&tip_wrench, dt as f32)
-            .map_err(|e| StopReason::Law(format!("{e:?}")))?;
+        let depth = self.depth();
+        let searched = self
+            .search
+            .as_mut()
+            .and_then(|s| s.step(self.time, depth, &tip_wrench, dt));
+        let target = match searched {
+            Some(twist) => {
+                self.law.reset(); // it takes over from rest when the tip drops in
+                twist
+            }
+            None => self
+                .law
+                .step(&tip_wrench, dt as f32)
+                .map_err(|e| StopReason::Law(format!("{e:?}")))?,
+        };
         self.shape(&target);
         let v = Vector3::new(self.twist[0], self.twist[1], self.twist[2]);
         let w = Vector3::new(self.twist[3], self.twist[4], self.twist[5]);
@@ -409,7 +426,8 @@ impl Insertion {
         if depth >= s.depth {
             return Some(Outcome::Success);
         }
-        if depth > self.progress.0 + s.jam_progress {
+        let searching = self.search.as_ref().is_some_and(Search::is_searching);
+        if depth > self.progress.0 + s.jam_progress || searching {
             self.progress = (depth, self.time);
         } else if self.time - self.progress.1 > s.jam_time {
             return Some(Outcome::Jam);

@@ -8,6 +8,7 @@ pub mod config;
 pub mod insertion;
 pub mod poller;
 pub mod run;
+pub mod search;
 pub mod sensor;
 pub mod supervisor;
 pub mod trial;
@@ -16,6 +17,7 @@ pub use insertion::{
     ContactStats, CycleRecord, FeedSchedule, Insertion, InsertionSettings, Outcome, Step,
 };
 pub use poller::{Poller, PollerStats};
+pub use search::{Search, SearchSettings};
 pub use sensor::PollOnDemand;
 pub use supervisor::{SensorFault, SensorSample, StopReason, Supervisor, SupervisorLimits};
 pub use trial::{TrialReport, WrenchSource, run_trial};

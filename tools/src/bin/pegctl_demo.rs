@@ -10,6 +10,7 @@ use tools::demo::{DemoOptions, run};
 #[derive(Parser)]
 #[command(
     name = "pegctl demo",
+    bin_name = "pegctl demo",
     about = "Teach and insert in the virtual cell: Table I with baselines"
 )]
 struct Args {

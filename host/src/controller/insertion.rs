@@ -438,3 +438,93 @@ impl Insertion {
         None
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::{Matrix4, Matrix6, SMatrix};
+    use shared::gmr::JointGaussian;
+
+    fn feed_only() -> CellGmr {
+        let g = JointGaussian::from_admittance(
+            1.0,
+            [0.0; 6],
+            &Matrix6::identity(),
+            &SMatrix::<f64, 4, 6>::zeros(),
+            [0.0; 4],
+            &(Matrix4::identity() * 1e-8),
+        );
+        CellGmr::compile(&[g]).expect("a valid model")
+    }
+
+    fn insertion(f: impl FnOnce(&mut InsertionSettings)) -> Insertion {
+        let start = Isometry3::identity();
+        let mut s = InsertionSettings::paper(Isometry3::identity(), 0.06, 2e-3, &start);
+        f(&mut s);
+        Insertion::new(feed_only(), s, &start).expect("valid settings")
+    }
+
+    fn free() -> Result<SensorSample, SensorFault> {
+        Ok(SensorSample {
+            wrench: [0.0; 6],
+            age_us: 500,
+            status: 0,
+        })
+    }
+
+    #[test]
+    fn the_feed_ramps_within_the_jerk_and_acceleration_limits_without_overshoot() {
+        let mut c = insertion(|_| {});
+        let (dt, jerk, accel) = (0.008, 5.0, 0.5);
+        let (mut v, mut a) = (0.0f64, 0.0f64);
+        for _ in 0..60 {
+            let (step, record) = c.step(&free());
+            assert!(matches!(step, Step::Move(_)));
+            let v_new = record.expect("a record").twist[2];
+            let a_new = (v_new - v) / dt;
+            assert!(a_new.abs() <= accel + 1e-9, "acceleration {a_new}");
+            assert!(
+                (a_new - a).abs() <= jerk * dt + 1e-9,
+                "jerk {}",
+                (a_new - a) / dt
+            );
+            // Discrete braking lands within one cycle's jerk step of the target.
+            assert!(
+                v_new >= -0.010 - jerk * dt * dt,
+                "overshoot past the feed: {v_new}"
+            );
+            (v, a) = (v_new, a_new);
+        }
+        assert!((v + 0.010).abs() < 1e-6, "at the feed speed: {v}");
+        // The tip moved down its own z (the peg's axis) by the integral of the twist.
+        assert!(c.depth() > -2e-3 + 0.3e-3);
+    }
+
+    #[test]
+    fn depth_decides_success_and_a_stall_decides_jam() {
+        let mut c = insertion(|s| s.depth = 1e-3);
+        let outcome = loop {
+            if let (Step::Done(o), _) = c.step(&free()) {
+                break o;
+            }
+            assert!(c.time() < 1.0, "3 mm at 10 mm/s");
+        };
+        assert_eq!(outcome, Outcome::Success);
+        assert!(c.depth() >= 1e-3);
+        // Pushing at 25 N stops the feed: no progress, a jam after the jam time.
+        let mut c = insertion(|s| s.jam_time = 0.5);
+        let pushed = Ok(SensorSample {
+            wrench: [0.0, 0.0, 25.0, 0.0, 0.0, 0.0],
+            age_us: 500,
+            status: 0,
+        });
+        let outcome = loop {
+            if let (Step::Done(o), _) = c.step(&pushed) {
+                break o;
+            }
+            assert!(c.time() < 2.0);
+        };
+        assert_eq!(outcome, Outcome::Jam);
+        assert!(c.time() > 0.5 && c.time() < 0.6, "{}", c.time());
+    }
+}

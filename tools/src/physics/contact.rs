@@ -12,7 +12,7 @@
 
 use nalgebra::{Isometry3, Point3, Vector3};
 
-use super::geometry::{Geometry, Profile, Solid, hole_sdf, peg_sdf, signed_distance};
+use super::geometry::{Geometry, Profile, Region, Solid, hole_sdf, peg_sdf, signed_distance};
 
 const SAMPLES: usize = 16;
 const REFINE_ITERATIONS: usize = 30;
@@ -157,6 +157,7 @@ impl ContactModel {
         signed_distance(&self.geometry, Solid::Hole, &self.hole, p, &|| {
             [Vector3::zeros(); 2]
         })
+        .0
     }
 
     /// Depth, point and normal of `edge` at `angle` for the peg at `pose`.
@@ -168,22 +169,24 @@ impl ContactModel {
     /// [`Self::probe`]'s depth alone (no normal: what the searches compare).
     fn depth(&self, edge: &EdgeCircle, angle: f64, pose: &Isometry3<f64>) -> f64 {
         let (s, c) = angle.sin_cos();
-        self.depth_at(edge, c, s, pose)
+        self.depth_at(edge, c, s, pose).0
     }
 
-    /// [`Self::depth`] with the angle's cosine and sine given.
-    fn depth_at(&self, edge: &EdgeCircle, c: f64, s: f64, pose: &Isometry3<f64>) -> f64 {
+    /// [`Self::depth`] with the angle's cosine and sine given, and the region of the
+    /// other body's boundary it is measured to.
+    fn depth_at(&self, edge: &EdgeCircle, c: f64, s: f64, pose: &Isometry3<f64>) -> (f64, Region) {
         let local = Point3::new(edge.radius * c, edge.radius * s, edge.z);
         let faces = || edge_faces(edge, c, s);
-        if edge.on_peg {
+        let (d, region) = if edge.on_peg {
             let hint = || faces().map(|f| pose.rotation * f);
             let p = pose * local;
-            -signed_distance(&self.geometry, Solid::Hole, &self.hole, &p.coords, &hint)
+            signed_distance(&self.geometry, Solid::Hole, &self.hole, &p.coords, &hint)
         } else {
             let in_peg = pose.inverse_transform_point(&local);
             let hint = || faces().map(|f| pose.rotation.inverse() * f);
-            -signed_distance(&self.geometry, Solid::Peg, &self.peg, &in_peg.coords, &hint)
-        }
+            signed_distance(&self.geometry, Solid::Peg, &self.peg, &in_peg.coords, &hint)
+        };
+        (-d, region)
     }
 
     /// [`Self::probe`] with the angle's cosine and sine given (the scan's table).
@@ -288,10 +291,11 @@ impl ContactModel {
     fn scan_edge(&self, edge: &EdgeCircle, pose: &Isometry3<f64>, out: &mut Vec<Contact>) -> f64 {
         let step = std::f64::consts::TAU / SAMPLES as f64;
         let reach = edge.radius * step / 2.0;
-        let depths: [f64; SAMPLES] = std::array::from_fn(|i| {
+        let probes: [(f64, Region); SAMPLES] = std::array::from_fn(|i| {
             let (c, s) = self.unit[i];
             self.depth_at(edge, c, s, pose)
         });
+        let depths = probes.map(|p| p.0);
         let mut gap = f64::INFINITY;
         if depths.iter().all(|d| *d < -reach) {
             // Nowhere on this edge can reach the other body; between samples the
@@ -300,10 +304,8 @@ impl ContactModel {
         }
         let mut found: Vec<Contact> = Vec::new();
         for i in 0..SAMPLES {
-            let (prev, next) = (
-                depths[(i + SAMPLES - 1) % SAMPLES],
-                depths[(i + 1) % SAMPLES],
-            );
+            let (before, after) = ((i + SAMPLES - 1) % SAMPLES, (i + 1) % SAMPLES);
+            let (prev, next) = (depths[before], depths[after]);
             let d = depths[i];
             if d < -reach || d < prev || d < next {
                 continue;
@@ -311,14 +313,20 @@ impl ContactModel {
             // The parabola through the three samples estimates the bump's peak;
             // a bump whose estimate and sample both stay `MARGIN` clear of contact
             // is not refined (a peg coasting 15 µm from the bore wall has a bump
-            // at every sample, none of them a contact).
+            // at every sample, none of them a contact). Only where the three samples
+            // measure to one face of the other body: across its corner the depth is
+            // a kinked ridge the parabola can miss by tens of µm, and near a vertex
+            // it is a cone.
+            let region = probes[i].1;
+            let one_face =
+                region % 2 == 1 && probes[before].1 == region && probes[after].1 == region;
             let curvature = prev - 2.0 * d + next;
             let peak = if curvature < 0.0 {
                 d - (next - prev).powi(2) / (8.0 * curvature)
             } else {
                 d
             };
-            if peak.max(d) < -MARGIN {
+            if one_face && peak.max(d) < -MARGIN {
                 gap = gap.min(-peak.max(d));
                 continue;
             }
@@ -354,10 +362,11 @@ impl ContactModel {
         let h = TRACK_STEP;
         // The neighbours by the angle-addition formulas: no sin_cos.
         let (sh, ch) = h.sin_cos();
+        let depth = |c, s| self.depth_at(edge, c, s, pose).0;
         let (l, c, r) = (
-            self.depth_at(edge, c0 * ch + s0 * sh, s0 * ch - c0 * sh, pose),
-            self.depth_at(edge, c0, s0, pose),
-            self.depth_at(edge, c0 * ch - s0 * sh, s0 * ch + c0 * sh, pose),
+            depth(c0 * ch + s0 * sh, s0 * ch - c0 * sh),
+            depth(c0, s0),
+            depth(c0 * ch - s0 * sh, s0 * ch + c0 * sh),
         );
         // The contact at the old angle, probed in full only when it is the answer.
         let stay = || self.probe_at(edge, angle, c0, s0, pose);

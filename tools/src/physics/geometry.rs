@@ -177,19 +177,40 @@ impl Profile {
     }
 
     /// The signed distance alone (negative `inside`), as [`hole_sdf`] and [`peg_sdf`]
-    /// give it; `full` is called for it only inside a corner zone, where the normal
-    /// decides which face the distance is to.
-    fn signed_distance(&self, q: Vector2<f64>, inside: bool, full: impl FnOnce() -> f64) -> f64 {
+    /// give it, with the [`Region`] of the boundary it is measured to.
+    fn signed_distance(
+        &self,
+        q: Vector2<f64>,
+        inside: bool,
+        full: impl FnOnce() -> f64,
+    ) -> (f64, Region) {
         let (best, second) = self.two_nearest(q);
-        if !inside {
-            best.1.sqrt()
-        } else if in_corner_zone(best, second) {
-            full()
-        } else {
-            -best.1.sqrt()
+        if inside && in_corner_zone(best, second) {
+            // The distance to the chosen face: the vertex between the two faces
+            // stands for the region (neither face's smooth distance).
+            return (full(), 2 * best.0.max(second.0));
         }
+        let d = best.1.sqrt();
+        let seg = &self.segments[best.0];
+        let t = (q - seg.start).dot(&seg.along) * seg.inv_len2;
+        let region = if t <= 0.0 {
+            2 * best.0
+        } else if t >= 1.0 {
+            2 * best.0 + 2
+        } else {
+            2 * best.0 + 1
+        };
+        (if inside { -d } else { d }, region)
     }
 }
+
+/// Which part of a profile's boundary a distance is measured to: `2i` the vertex `i`,
+/// `2i + 1` the inside of segment `i` (a corner zone counts as its vertex). Within one
+/// segment's region the signed distance is the smooth distance to that segment's
+/// line; where a point crosses from one region to another at a convex corner it is
+/// the smaller of two faces' distances, a ridge with a kink that no parabola through
+/// samples either side of it sees.
+pub type Region = usize;
 
 /// [`Profile::two_nearest`] over `segments`.
 #[inline(always)]
@@ -311,14 +332,15 @@ pub enum Solid {
 }
 
 /// [`hole_sdf`]'s or [`peg_sdf`]'s signed distance alone, without the normal (what
-/// the contact searches compare), for `profile` bounding `solid`.
+/// the contact searches compare), for `profile` bounding `solid`, with the region of
+/// the boundary it is measured to.
 pub fn signed_distance(
     geometry: &Geometry,
     solid: Solid,
     profile: &Profile,
     p: &Vector3<f64>,
     hint: &dyn Fn() -> [Vector3<f64>; 2],
-) -> f64 {
+) -> (f64, Region) {
     let q = profile_point(p);
     let inside = match solid {
         Solid::Hole => !in_hole_air(geometry, q),

@@ -25,6 +25,12 @@ use super::geometry::Geometry;
 /// l = 30 mm: what limits the stable stiffness and damping of a contact there.
 const TIP_EFFECTIVE_MASS: f64 = 0.02;
 
+/// The largest `dt · λmax(M⁻¹C)` of the contacts' normal damping a substep takes
+/// (see `Cell::damping_split`): a quarter of semi-implicit Euler's limit of 2.
+const DAMPING_BUDGET: f64 = 0.5;
+/// The most pieces a substep is cut into.
+const MAX_SPLIT: usize = 16;
+
 /// Normal and tangential contact law.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ContactParams {
@@ -357,7 +363,46 @@ impl Cell {
         let n = (duration / self.config.substep).round().max(1.0) as usize;
         let dt = duration / n as f64;
         for _ in 0..n {
-            self.substep(dt);
+            match self.damping_split(dt) {
+                1 => self.substep(dt),
+                split => {
+                    for _ in 0..split {
+                        self.substep(dt / split as f64);
+                    }
+                }
+            }
+        }
+    }
+
+    /// How many pieces the next substep of `dt` must be cut into for the explicit
+    /// contact damping to stay within budget: the Hunt–Crossley damping
+    /// `1.5 k α δ` grows with the depth, and a wedged peg (two contacts 50 µm deep
+    /// on opposite walls, 250 N each) asks `dt · λmax(M⁻¹C)` of about 1.3, where
+    /// semi-implicit Euler needs under 2 in theory and oscillated and blew up in
+    /// practice. The bound is the trace `dt · Σ c_i w_i` (`w_i`: the peg's
+    /// mobility along contact `i`'s normal at its point), from the last substep's
+    /// contacts; with micrometre depths it stays far under [`DAMPING_BUDGET`] and
+    /// the substep is not cut (results to the bit as without the rule).
+    fn damping_split(&self, dt: f64) -> usize {
+        if self.contacts.is_empty() {
+            return 1;
+        }
+        let p = self.config.contact;
+        let com = self.com();
+        let rt = self.pose.rotation.inverse();
+        let inertia = self.inertia.diagonal();
+        let mut load = 0.0;
+        for a in &self.contacts {
+            let arm = rt * (a.contact.point - com).cross(&a.contact.normal);
+            let mobility =
+                1.0 / self.config.peg_mass + arm.component_mul(&arm).component_div(&inertia).sum();
+            load += 1.5 * p.stiffness * p.hunt_crossley * a.contact.depth * mobility;
+        }
+        let b = dt * load;
+        if b <= DAMPING_BUDGET {
+            1
+        } else {
+            ((b / DAMPING_BUDGET).ceil() as usize).min(MAX_SPLIT)
         }
     }
 

@@ -174,6 +174,7 @@ impl ContactModel {
 
     /// [`Self::depth`] with the angle's cosine and sine given, and the region of the
     /// other body's boundary it is measured to.
+    #[inline(always)]
     fn depth_at(&self, edge: &EdgeCircle, c: f64, s: f64, pose: &Isometry3<f64>) -> (f64, Region) {
         let local = Point3::new(edge.radius * c, edge.radius * s, edge.z);
         let faces = || edge_faces(edge, c, s);

@@ -178,6 +178,7 @@ impl Profile {
 
     /// The signed distance alone (negative `inside`), as [`hole_sdf`] and [`peg_sdf`]
     /// give it, with the [`Region`] of the boundary it is measured to.
+    #[inline(always)] // the region is dead code where only the distance is used
     fn signed_distance(
         &self,
         q: Vector2<f64>,
@@ -334,6 +335,7 @@ pub enum Solid {
 /// [`hole_sdf`]'s or [`peg_sdf`]'s signed distance alone, without the normal (what
 /// the contact searches compare), for `profile` bounding `solid`, with the region of
 /// the boundary it is measured to.
+#[inline(always)]
 pub fn signed_distance(
     geometry: &Geometry,
     solid: Solid,

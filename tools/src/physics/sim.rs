@@ -195,6 +195,9 @@ pub struct Cell {
     previous: Vec<ActiveContact>,
     claimed: Vec<bool>,
     tracker: Tracker,
+    /// An upper bound on the peg's mobility `1/m + (r × n)ᵀ I⁻¹ (r × n)` at any of its
+    /// points `r` from the centre of mass along any direction `n`, 1/kg.
+    mobility_bound: f64,
     /// Joint damping coefficients (lateral, axial, tilt, twist), from the damping ratio.
     joint_damping: [f64; 4],
     joint_wrench: (Vector3<f64>, Vector3<f64>),
@@ -245,6 +248,8 @@ impl Cell {
             previous: Vec::new(),
             claimed: Vec::new(),
             tracker: ContactModel::new(config.geometry).tracker(),
+            // |r × n| ≤ |r| ≤ the distance from the centre to a rim of an end face.
+            mobility_bound: 1.0 / m + ((l / 2.0).powi(2) + r * r) / inertia.diagonal().min(),
             joint_damping,
             joint_wrench: (Vector3::zeros(), Vector3::zeros()),
             applied: (Vector3::zeros(), Vector3::zeros()),
@@ -384,10 +389,14 @@ impl Cell {
     /// contacts; with micrometre depths it stays far under [`DAMPING_BUDGET`] and
     /// the substep is not cut (results to the bit as without the rule).
     fn damping_split(&self, dt: f64) -> usize {
-        if self.contacts.is_empty() {
+        let p = self.config.contact;
+        let per_depth = dt * 1.5 * p.stiffness * p.hunt_crossley;
+        // First with the largest mobility any point of the peg has: shallow contacts
+        // (under about 9 µm in all) pass here without their levers.
+        let depths: f64 = self.contacts.iter().map(|a| a.contact.depth).sum();
+        if per_depth * depths * self.mobility_bound <= DAMPING_BUDGET {
             return 1;
         }
-        let p = self.config.contact;
         let com = self.com();
         let rt = self.pose.rotation.inverse();
         let inertia = self.inertia.diagonal();
@@ -396,9 +405,9 @@ impl Cell {
             let arm = rt * (a.contact.point - com).cross(&a.contact.normal);
             let mobility =
                 1.0 / self.config.peg_mass + arm.component_mul(&arm).component_div(&inertia).sum();
-            load += 1.5 * p.stiffness * p.hunt_crossley * a.contact.depth * mobility;
+            load += a.contact.depth * mobility;
         }
-        let b = dt * load;
+        let b = per_depth * load;
         if b <= DAMPING_BUDGET {
             1
         } else {

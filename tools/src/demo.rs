@@ -12,7 +12,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
 
 use host::controller::{FeedSchedule, InsertionSettings, Outcome, SearchSettings};
-use host::learn::structure::{AdmittanceCap, cap_admittance};
+use host::learn::structure::{AdmittanceCap, cap_admittance, largest_gains};
 use host::model::ModelFile;
 use host::plot::{Series, panels};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -447,15 +447,20 @@ pub fn run(options: &DemoOptions) -> Result<DemoReport, Error> {
     let cell = trial_cell();
     let config = crate::virtual_fanuc::Config::default();
     let delay = loop_delay(&cell, config.cycle.as_secs_f64(), config.start_depth);
-    let cap = AdmittanceCap::lateral_for_loop(delay, cell.joint.lateral, options.cap_margin);
+    let mut cap = AdmittanceCap::lateral_for_loop(delay, cell.joint.lateral, options.cap_margin);
+    // Tilt: no component steeper than the pooled regression (one component over all the
+    // samples). The steep ones were fitted where the moment barely varied, and against
+    // a held peg they ring until the torque limit (docs/controller.md).
+    let (_, single) = fit_structured(&taught.samples, 1, teach_options.reg_covar, options.seed)?;
+    cap.angular = largest_gains(&single)?.1;
     println!(
-        "\nloop delay {:.0} ms against the mount's {:.0} N/m: lateral admittance cap {:.2} mm/s/N",
+        "\nloop delay {:.0} ms against the mount's {:.0} N/m: lateral admittance cap {:.2} mm/s/N; tilt cap (the pooled regression's) {:.1} °/s/N·m",
         delay * 1e3,
         cell.joint.lateral,
         cap.linear * 1e3,
+        cap.angular.to_degrees(),
     );
     let out = &options.out;
-    let (_, single) = fit_structured(&taught.samples, 1, teach_options.reg_covar, options.seed)?;
     let single = save(
         &out.join("model-single.json"),
         "one component fitted to the same samples, within the loop's admittance cap: the best constant admittance",

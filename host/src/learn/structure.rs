@@ -110,6 +110,52 @@ impl AdmittanceCap {
     }
 }
 
+/// A component's wrench covariance, admittance `A = Σ_ẋw Σ_w⁻¹` and residual covariance
+/// `Σ_ẋ − A Σ_wẋ`.
+fn regression(
+    g: &JointGaussian,
+    k: usize,
+) -> Result<
+    (
+        Matrix6<f64>,
+        SMatrix<f64, VELOCITY_DIM, WRENCH_DIM>,
+        Matrix4<f64>,
+    ),
+    FitError,
+> {
+    let cov = SMatrix::<f64, 10, 10>::from_fn(|r, c| g.covariance[r][c]);
+    let sigma_w: Matrix6<f64> = cov.fixed_view::<6, 6>(0, 0).into_owned();
+    let sigma_vw = cov
+        .fixed_view::<VELOCITY_DIM, WRENCH_DIM>(WRENCH_DIM, 0)
+        .into_owned();
+    let sigma_v: Matrix4<f64> = cov
+        .fixed_view::<VELOCITY_DIM, VELOCITY_DIM>(WRENCH_DIM, WRENCH_DIM)
+        .into_owned();
+    let chol = Cholesky::new(sigma_w).ok_or(FitError::NotPositiveDefinite { component: k })?;
+    let gain = chol.solve(&sigma_vw.transpose()).transpose();
+    let residual = sigma_v - gain * sigma_vw.transpose();
+    Ok((sigma_w, gain, (residual + residual.transpose()) * 0.5))
+}
+
+/// Frobenius norms of an admittance's lateral block `(F_x, F_y) → (v_x, v_y)` (m/s per
+/// N) and tilt block `(M_x, M_y) → (ω_x, ω_y)` (rad/s per N·m).
+fn block_gains(gain: &SMatrix<f64, VELOCITY_DIM, WRENCH_DIM>) -> (f64, f64) {
+    let norm = |r: usize, c: usize| gain.fixed_view::<2, 2>(r, c).norm();
+    (norm(0, 0), norm(2, 3))
+}
+
+/// The largest lateral and tilt gains (as [`block_gains`]) over a mixture's components.
+pub fn largest_gains(mixture: &[JointGaussian]) -> Result<(f64, f64), FitError> {
+    mixture
+        .iter()
+        .enumerate()
+        .try_fold((0.0f64, 0.0f64), |(l, t), (k, g)| {
+            let (_, gain, _) = regression(g, k)?;
+            let (lateral, tilt) = block_gains(&gain);
+            Ok((l.max(lateral), t.max(tilt)))
+        })
+}
+
 /// Each component's admittance scaled down until its lateral and tilt blocks are
 /// within `cap` (spectral norms); components already within are unchanged. The
 /// scaling is a diagonal congruence, so it keeps what [`theorem1_structure`] made (no
@@ -124,28 +170,11 @@ pub fn cap_admittance(
         .iter()
         .enumerate()
         .map(|(k, g)| {
-            let cov = SMatrix::<f64, 10, 10>::from_fn(|r, c| g.covariance[r][c]);
-            let sigma_w: Matrix6<f64> = cov.fixed_view::<6, 6>(0, 0).into_owned();
-            let sigma_vw = cov
-                .fixed_view::<VELOCITY_DIM, WRENCH_DIM>(WRENCH_DIM, 0)
-                .into_owned();
-            let sigma_v: Matrix4<f64> = cov
-                .fixed_view::<VELOCITY_DIM, VELOCITY_DIM>(WRENCH_DIM, WRENCH_DIM)
-                .into_owned();
-            let chol =
-                Cholesky::new(sigma_w).ok_or(FitError::NotPositiveDefinite { component: k })?;
-            let gain = chol.solve(&sigma_vw.transpose()).transpose(); // Σ_ẋw Σ_w⁻¹
-            let residual = sigma_v - gain * sigma_vw.transpose();
-            let residual = (residual + residual.transpose()) * 0.5;
-            let norm = |r: usize, c: usize| {
-                gain.fixed_view::<2, 2>(r, c)
-                    .into_owned()
-                    .norm_squared()
-                    .sqrt()
-            };
+            let (sigma_w, gain, residual) = regression(g, k)?;
+            let (lateral, tilt) = block_gains(&gain);
             // The Frobenius norm bounds the spectral norm from above: a safe cap.
-            let s_lin = 1f64.min(cap.linear / norm(0, 0).max(f64::MIN_POSITIVE));
-            let s_ang = 1f64.min(cap.angular / norm(2, 3).max(f64::MIN_POSITIVE));
+            let s_lin = 1f64.min(cap.linear / lateral.max(f64::MIN_POSITIVE));
+            let s_ang = 1f64.min(cap.angular / tilt.max(f64::MIN_POSITIVE));
             // A' = S_v A S_w with S = diag(√s) on the matching rows (v_x, v_y | ω_x, ω_y)
             // and columns (F_x, F_y | M_x, M_y): the lateral and tilt blocks scale by
             // s_lin and s_ang, the couplings by √(s_lin s_ang), and the symmetric part

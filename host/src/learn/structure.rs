@@ -112,17 +112,14 @@ impl AdmittanceCap {
 
 /// A component's wrench covariance, admittance `A = Σ_ẋw Σ_w⁻¹` and residual covariance
 /// `Σ_ẋ − A Σ_wẋ`.
-fn regression(
-    g: &JointGaussian,
-    k: usize,
-) -> Result<
-    (
-        Matrix6<f64>,
-        SMatrix<f64, VELOCITY_DIM, WRENCH_DIM>,
-        Matrix4<f64>,
-    ),
-    FitError,
-> {
+/// A component's regression: `Σ_w`, `A` and the residual covariance.
+type Regression = (
+    Matrix6<f64>,
+    SMatrix<f64, VELOCITY_DIM, WRENCH_DIM>,
+    Matrix4<f64>,
+);
+
+fn regression(g: &JointGaussian, k: usize) -> Result<Regression, FitError> {
     let cov = SMatrix::<f64, 10, 10>::from_fn(|r, c| g.covariance[r][c]);
     let sigma_w: Matrix6<f64> = cov.fixed_view::<6, 6>(0, 0).into_owned();
     let sigma_vw = cov

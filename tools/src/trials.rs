@@ -11,7 +11,7 @@ use host::controller::{
     Insertion, InsertionSettings, PollOnDemand, SensorFault, SensorSample, TrialReport,
     WrenchSource, run_trial,
 };
-use host::stream_motion::{Client, ClientConfig};
+use host::stream_motion::{Client, ClientConfig, LinkStats};
 use nalgebra::{Isometry3, Translation3, UnitQuaternion};
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
@@ -21,7 +21,7 @@ use shared::gmr::CellGmr;
 use crate::cell::{Layout, PhysicsHook};
 use crate::mini45::{LoopbackBus, Mini45Config, SimClock, VirtualMini45};
 use crate::physics::sim::CellConfig;
-use crate::virtual_fanuc::{Clock, Config, Server, VirtualFanuc};
+use crate::virtual_fanuc::{Clock, Config, Server, Stats, VirtualFanuc};
 
 /// The sensor origin's distance from the flange along the tool axis, m.
 pub const SENSOR_OFFSET: f64 = 0.03;
@@ -77,6 +77,10 @@ pub struct CellTrial {
     pub true_depth: f64,
     /// Motion commands the virtual FANUC received.
     pub robot_commands: u64,
+    /// The client's link counters at the end (foreign and malformed datagrams included).
+    pub link: LinkStats,
+    /// The virtual FANUC's counters at the end (or when its link was lost).
+    pub robot: Stats,
 }
 
 /// Sensor samples as the controller receives them: `(cycle, sample) → sample`.
@@ -90,6 +94,8 @@ pub struct Injection {
     pub sensor: Option<SampleFilter>,
     /// The virtual FANUC goes away (its socket closes) before this cycle's sample.
     pub link_lost_at: Option<u64>,
+    /// Called once both ends are bound, with the client's and the robot's addresses.
+    pub on_bind: Option<Box<dyn FnOnce(SocketAddr, SocketAddr)>>,
 }
 
 /// The controller's sensor with the injected faults applied.
@@ -98,7 +104,7 @@ struct Injected<S> {
     cycle: u64,
     injection: Injection,
     server: Option<Server>,
-    robot_commands: u64,
+    robot_stats: Stats,
 }
 
 impl<S: WrenchSource> WrenchSource for Injected<S> {
@@ -106,7 +112,7 @@ impl<S: WrenchSource> WrenchSource for Injected<S> {
         if self.injection.link_lost_at == Some(self.cycle)
             && let Some(server) = self.server.take()
         {
-            self.robot_commands = server.robot().stats().commands;
+            self.robot_stats = server.robot().stats();
             drop(server);
         }
         let sample = self.inner.newest();
@@ -171,6 +177,10 @@ pub fn run(
         status_timeout: Duration::from_secs(2),
         ..ClientConfig::default()
     })?;
+    let mut injection = injection;
+    if let Some(on_bind) = injection.on_bind.take() {
+        on_bind(client.local_addr()?, server_addr);
+    }
     client
         .fetch_limits()
         .map_err(|e| std::io::Error::other(format!("limit tables: {e}")))?;
@@ -181,7 +191,7 @@ pub fn run(
         cycle: 0,
         injection,
         server: Some(server),
-        robot_commands: 0,
+        robot_stats: Stats::default(),
     };
     let report = run_trial(
         &mut client,
@@ -194,15 +204,17 @@ pub fn run(
         .lock()
         .unwrap_or_else(|e| e.into_inner())
         .insertion_depth();
-    let robot_commands = match sensor.server.take() {
-        Some(server) => server.robot().stats().commands,
-        None => sensor.robot_commands,
+    let robot = match sensor.server.take() {
+        Some(server) => server.robot().stats(),
+        None => sensor.robot_stats,
     };
     Ok(CellTrial {
         start: *start,
         report,
         true_depth,
-        robot_commands,
+        robot_commands: robot.commands,
+        link: client.stats(),
+        robot,
     })
 }
 

@@ -64,13 +64,13 @@ pub fn stability(
     );
     let _ = writeln!(
         s,
-        "  (12) K_P ⪰ 0           λ_min = {:>11.4e}   {}",
+        "  (12) K_P ≻ 0           λ_min = {:>11.4e}   {}",
         report.kp.margin,
         verdict(&report.kp)
     );
     let _ = writeln!(
         s,
-        "  (13) K_I ≻ 0           λ_min = {:>11.4e}   {}",
+        "  (13) K_I ≻ 0, symm.    λ_min = {:>11.4e}   {}",
         report.ki.margin,
         verdict(&report.ki)
     );

@@ -9,6 +9,13 @@
 //! (12) K_P ⪰ 0     (13) K_I ≻ 0     (14) μ̄ = 0     (15) K_P A^i K_d ⪰ 0  ∀ i
 //! ```
 //!
+//! **Stricter than the paper in two places**, because as stated the conditions admit
+//! loops that are not asymptotically stable (found by the property tests): (12) is
+//! checked as `K_P ≻ 0` (with `K_P = 0` every condition holds and the loop is
+//! `ẍ = −K_I x`, undamped), and (13) also asks `K_I` to be symmetric (only its
+//! symmetric part enters `xᵀ K_I x`, and a skew part, a circulatory stiffness, can
+//! destabilise the loop: `K_I = I` plus a skew 1e4 between x and y is unstable).
+//!
 //! **What `w_e` is.** `w` is the wrench the robot applies to the environment, so
 //! `w_e = w_d − w = −K_d ẋ` (with `w_d = 0`) is the wrench the environment applies
 //! to the peg: exactly what the F/T sensor reads and what the GMR takes as input
@@ -80,6 +87,16 @@ impl Condition {
         Self {
             margin,
             holds: margin > Self::RELATIVE_ROUND_OFF * m.amax(),
+        }
+    }
+
+    /// Definite, and symmetric to round-off.
+    fn symmetric_definite(m: &Matrix6<f64>) -> Self {
+        let c = Self::definite(m);
+        let skew = (m - m.transpose()).amax();
+        Self {
+            holds: c.holds && skew <= Self::RELATIVE_ROUND_OFF * m.amax(),
+            ..c
         }
     }
 }
@@ -173,8 +190,8 @@ pub fn check<const N: usize>(
         let _ = driven_margins.push(driven.symmetric_eigenvalues().min());
     }
     StabilityReport {
-        kp: Condition::semidefinite(&gains.kp),
-        ki: Condition::definite(&gains.ki),
+        kp: Condition::definite(&gains.kp),
+        ki: Condition::symmetric_definite(&gains.ki),
         preload: Condition {
             margin: preload_margin,
             holds: preload_margin >= 0.0,

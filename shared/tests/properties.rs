@@ -515,11 +515,12 @@ fn stability_damper() -> impl Strategy<Value = Damper> {
 /// `K_d` SPD (diagonal at the cell's scales, or that rotated), `K_I` SPD and
 /// `K_P` either the design rule `K_dᵀ` or another positive diagonal.
 ///
-/// The "pass means Hurwitz" half holds only in this scope, which the check itself
-/// does not enforce: with `K_P ⪰ 0` singular (say `K_P = 0`) every condition holds
-/// and the loop `ẍ = −K_I x` is undamped, and a non-symmetric `K_I` whose symmetric
-/// part is positive definite passes (13) yet can destabilise the loop (circulatory
-/// stiffness: `K_I = I` plus a skew 1e4 between x and y, cell `K_d`, is unstable).
+/// The "pass means Hurwitz" half needs this scope, which the paper's conditions do
+/// not: with `K_P ⪰ 0` singular (say `K_P = 0`) they all hold and the loop
+/// `ẍ = −K_I x` is undamped, and a non-symmetric `K_I` whose symmetric part is
+/// positive definite passes the paper's (13) yet can destabilise the loop
+/// (circulatory stiffness). The check now asks `K_P ≻ 0` and a symmetric `K_I`
+/// (`shared/tests/stability.rs` `each_condition_fails_on_its_own`).
 fn gains() -> impl Strategy<Value = LoopGains> {
     (
         prop::array::uniform6(0.0..1.0f64),

@@ -71,6 +71,26 @@ fn each_condition_fails_on_its_own() {
         "(13): semidefinite is not definite"
     );
 
+    // Stricter than the paper: K_P = 0 (every paper condition holds, the loop is
+    // undamped) and a skew K_I (a circulatory stiffness) both fail.
+    let mut g = gains();
+    g.kp = Matrix6::zeros();
+    let r = check(&good, &feed, &g, 1e-6);
+    assert!(!r.kp.holds, "(12) asks K_P ≻ 0");
+    assert!(!closed_loop_is_hurwitz(
+        &embed_admittance(&good.component(0).unwrap(), &feed),
+        &g
+    ));
+    let mut g = gains();
+    g.ki[(0, 1)] = 1e4;
+    g.ki[(1, 0)] = -1e4;
+    let r = check(&good, &feed, &g, 1e-6);
+    assert!(!r.ki.holds && r.kp.holds, "(13) asks K_I symmetric");
+    assert!(!closed_loop_is_hurwitz(
+        &embed_admittance(&good.component(0).unwrap(), &feed),
+        &g
+    ));
+
     // (14): a damper whose line misses the origin drifts at zero wrench.
     let drifting = Gmr::<1>::compile(&[damper(
         diagonal_admittance(1e-3, 0.1),

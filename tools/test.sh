@@ -45,6 +45,15 @@ else
     missing "firmware build and qemu Cortex-M4F tests" "target not installed; run: rustup target add thumbv7em-none-eabihf"
 fi
 
+# The fuzz targets (tools/fuzz), a bounded run of each from the committed corpus.
+if ! rustup toolchain list 2>/dev/null | grep -q '^nightly'; then
+    missing "fuzz targets (tools/fuzz-tests.sh)" "no nightly toolchain; run: rustup toolchain install nightly"
+elif ! cargo +nightly fuzz --version >/dev/null 2>&1; then
+    missing "fuzz targets (tools/fuzz-tests.sh)" "cargo-fuzz not installed; run: cargo install cargo-fuzz --locked"
+else
+    step "fuzz targets, ${FUZZ_SECONDS:-20} s each (tools/fuzz-tests.sh)" ./tools/fuzz-tests.sh
+fi
+
 # The CAN tests on a real vcan0 (directly, or in a qemu VM where this kernel has no CAN).
 step "vcan tests (tools/vcan-tests.sh)" ./tools/vcan-tests.sh
 

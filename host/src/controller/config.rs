@@ -216,6 +216,10 @@ pub fn pose_from_mm_deg(p: &PoseMmDeg) -> Isometry3<f64> {
     )
 }
 
+/// The longest cycle or status timeout accepted, ms: the controller turns them into
+/// `Duration`s, which a value like `1e300` would overflow (a panic, found by fuzzing).
+const MAX_PERIOD_MS: f64 = 60_000.0;
+
 /// Collects `table.key: problem` lines.
 #[derive(Default)]
 struct Checks(Vec<String>);
@@ -238,6 +242,12 @@ impl Checks {
     fn non_negative(&mut self, key: &str, x: f64) {
         if self.finite(key, x) && x < 0.0 {
             self.0.push(format!("{key}: must not be negative, got {x}"));
+        }
+    }
+    fn at_most(&mut self, key: &str, x: f64, max: f64) {
+        if x > max {
+            self.0
+                .push(format!("{key}: must be at most {max}, got {x}"));
         }
     }
     fn all_finite(&mut self, key: &str, xs: &[f64]) {
@@ -295,6 +305,7 @@ impl RunConfig {
         let mut c = Checks::default();
         let r = &self.robot;
         c.positive("robot.cycle_ms", r.cycle_ms);
+        c.at_most("robot.cycle_ms", r.cycle_ms, MAX_PERIOD_MS);
         if !(1..=BUFFER_CAPACITY).contains(&r.start_depth) {
             c.fail(
                 "robot.start_depth",
@@ -303,6 +314,7 @@ impl RunConfig {
         }
         if let Some(t) = r.status_timeout_ms {
             c.positive("robot.status_timeout_ms", t);
+            c.at_most("robot.status_timeout_ms", t, MAX_PERIOD_MS);
         }
         let s = &self.sensor;
         if s.interface.is_empty() {
@@ -555,6 +567,16 @@ mod tests {
         }
         let pose = EXAMPLE.replace("tip_in_sensor = [0.0, 0.0, -60.0,", "tip_in_sensor = [0.0,");
         assert!(error(&pose).contains("tip_in_sensor"), "{}", error(&pose));
+    }
+
+    /// Found by fuzzing (tools/fuzz, `cell_config`): these parsed, then `cycle()` and
+    /// `client_config()` panicked converting them to a `Duration`.
+    #[test]
+    fn a_cycle_or_status_timeout_too_long_for_a_duration_is_refused() {
+        let cycle = EXAMPLE.replace("cycle_ms = 8.0", "cycle_ms = 1e300");
+        assert!(error(&cycle).contains("robot.cycle_ms: must be at most"));
+        let timeout = EXAMPLE.replace("cycle_ms = 8.0", "cycle_ms = 8.0\nstatus_timeout_ms = 1e20");
+        assert!(error(&timeout).contains("robot.status_timeout_ms: must be at most"));
     }
 
     #[test]

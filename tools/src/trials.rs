@@ -126,7 +126,8 @@ impl<S: WrenchSource> WrenchSource for Injected<S> {
 }
 
 /// Runs one insertion with `gmr` in the physics `physics`, from `start`.
-/// `settings` adjusts the paper's task settings (feed law, limits) before the run.
+/// `adjust` changes the paper's task settings (feed law, limits, search) before the run;
+/// `injection` injects faults.
 pub fn run(
     gmr: &CellGmr,
     physics: CellConfig,

@@ -487,6 +487,20 @@ fn compile_component(
 }
 
 impl JointGaussian {
+    /// One constant admittance `ẋ = A w` as a single-component mixture: zero means,
+    /// unit wrench covariance, a tiny residual. How baselines (a feed-only law, a
+    /// fixed damper) and tests state a controller without a fit.
+    pub fn constant_admittance(admittance: &SMatrix<f64, VELOCITY_DIM, WRENCH_DIM>) -> Self {
+        Self::from_admittance(
+            1.0,
+            [0.0; WRENCH_DIM],
+            &Matrix6::identity(),
+            admittance,
+            [0.0; VELOCITY_DIM],
+            &(nalgebra::Matrix4::identity() * 1e-8),
+        )
+    }
+
     /// The joint Gaussian of a linear damper `ẋ = μ_ẋ + A (w − μ_w) + ε`, with the
     /// wrench distributed as `N(μ_w, Σ_w)` and independent residual `ε ~ N(0, Σ_ε)`:
     /// `Σ_ẋw = A Σ_w` and `Σ_ẋ = A Σ_w Aᵀ + Σ_ε`. Compiling it recovers `A` exactly

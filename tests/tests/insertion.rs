@@ -5,7 +5,7 @@
 
 use host::controller::{Outcome, SensorFault, StopReason};
 use host::stream_motion::Fault;
-use nalgebra::{Matrix4, Matrix6, SMatrix};
+use nalgebra::SMatrix;
 use shared::gmr::{CellGmr, JointGaussian};
 use tools::physics::sim::{CellConfig, JointParams};
 use tools::trials::{self, CellTrial, Injection, Misalignment, SampleFilter};
@@ -17,15 +17,7 @@ fn damper() -> CellGmr {
     a[(1, 1)] = 2e-3;
     a[(2, 3)] = 0.5f64.to_radians();
     a[(3, 4)] = 0.5f64.to_radians();
-    let g = JointGaussian::from_admittance(
-        1.0,
-        [0.0; 6],
-        &Matrix6::identity(),
-        &a,
-        [0.0; 4],
-        &(Matrix4::identity() * 1e-8),
-    );
-    CellGmr::compile(&[g]).expect("a valid damper")
+    CellGmr::compile(&[JointGaussian::constant_admittance(&a)]).expect("a valid damper")
 }
 
 fn cell() -> CellConfig {

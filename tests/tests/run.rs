@@ -12,7 +12,7 @@ use host::controller::config::RunConfig;
 use host::controller::run::{self, RunError, RunOptions, RunSummary};
 use host::controller::{Outcome, PollOnDemand, SensorFault, SensorSample, WrenchSource};
 use host::model::ModelFile;
-use nalgebra::{Isometry3, Matrix4, Matrix6, SMatrix, Translation3};
+use nalgebra::{Isometry3, SMatrix, Translation3};
 use shared::ati::Session;
 use shared::gmr::JointGaussian;
 use tools::cell::{Layout, PhysicsHook};
@@ -33,14 +33,7 @@ fn damper(gain: f64) -> JointGaussian {
     a[(1, 1)] = gain * 1e-3;
     a[(2, 3)] = (gain / 4.0).to_radians();
     a[(3, 4)] = (gain / 4.0).to_radians();
-    JointGaussian::from_admittance(
-        1.0,
-        [0.0; 6],
-        &Matrix6::identity(),
-        &a,
-        [0.0; 4],
-        &(Matrix4::identity() * 1e-8),
-    )
+    JointGaussian::constant_admittance(&a)
 }
 
 /// The virtual cell: the hole below the robot's home pose, 0.3 mm to the side.

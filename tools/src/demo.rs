@@ -16,7 +16,7 @@ use host::learn::structure::{AdmittanceCap, cap_admittance, largest_gains};
 use host::model::ModelFile;
 use host::plot::{Series, panels};
 use indicatif::{ProgressBar, ProgressStyle};
-use nalgebra::{Matrix4, Matrix6, SMatrix};
+use nalgebra::SMatrix;
 use shared::gmr::{CellGmr, JointGaussian};
 
 use crate::physics::sim::{CellConfig, JointParams};
@@ -167,14 +167,7 @@ pub struct DemoReport {
 
 /// The feed law alone: a one-component model with no lateral admittance.
 pub fn feed_only() -> Result<CellGmr, Error> {
-    let g = JointGaussian::from_admittance(
-        1.0,
-        [0.0; 6],
-        &Matrix6::identity(),
-        &SMatrix::<f64, 4, 6>::zeros(),
-        [0.0; 4],
-        &(Matrix4::identity() * 1e-6),
-    );
+    let g = JointGaussian::constant_admittance(&SMatrix::<f64, 4, 6>::zeros());
     Ok(CellGmr::compile(&[g]).map_err(|e| format!("{e:?}"))?)
 }
 

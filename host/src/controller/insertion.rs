@@ -442,18 +442,11 @@ impl Insertion {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use nalgebra::{Matrix4, Matrix6, SMatrix};
+    use nalgebra::SMatrix;
     use shared::gmr::JointGaussian;
 
     fn feed_only() -> CellGmr {
-        let g = JointGaussian::from_admittance(
-            1.0,
-            [0.0; 6],
-            &Matrix6::identity(),
-            &SMatrix::<f64, 4, 6>::zeros(),
-            [0.0; 4],
-            &(Matrix4::identity() * 1e-8),
-        );
+        let g = JointGaussian::constant_admittance(&SMatrix::<f64, 4, 6>::zeros());
         CellGmr::compile(&[g]).expect("a valid model")
     }
 

@@ -104,7 +104,7 @@ pub fn fig10(gmr: &CellGmr, samples: &[Sample], path: &std::path::Path) -> Resul
 #[cfg(test)]
 mod tests {
     use super::*;
-    use nalgebra::{Matrix4, Matrix6, SMatrix, Vector6};
+    use nalgebra::{SMatrix, Vector6};
     use shared::gmr::JointGaussian;
 
     #[test]
@@ -113,15 +113,7 @@ mod tests {
         // on v_x and −1 mm/s on v_y give errors −1 and +1: mean 0, std 1, |e| 1.
         let mut a = SMatrix::<f64, 4, 6>::zeros();
         a[(0, 0)] = 2e-3;
-        let g = JointGaussian::from_admittance(
-            1.0,
-            [0.0; 6],
-            &Matrix6::identity(),
-            &a,
-            [0.0; 4],
-            &(Matrix4::identity() * 1e-8),
-        );
-        let gmr = CellGmr::compile(&[g]).unwrap();
+        let gmr = CellGmr::compile(&[JointGaussian::constant_admittance(&a)]).unwrap();
         let samples: Vec<Sample> = (0..10)
             .map(|i| {
                 let f = i as f64 * 0.1;

@@ -44,14 +44,7 @@ pub fn theorem1_structure(mixture: &[JointGaussian]) -> Result<Vec<JointGaussian
         .iter()
         .enumerate()
         .map(|(k, g)| {
-            let cov = SMatrix::<f64, 10, 10>::from_fn(|r, c| g.covariance[r][c]);
-            let sigma_w: Matrix6<f64> = cov.fixed_view::<6, 6>(0, 0).into_owned();
-            let sigma_vw = cov
-                .fixed_view::<VELOCITY_DIM, WRENCH_DIM>(WRENCH_DIM, 0)
-                .into_owned();
-            let sigma_v: Matrix4<f64> = cov
-                .fixed_view::<VELOCITY_DIM, VELOCITY_DIM>(WRENCH_DIM, WRENCH_DIM)
-                .into_owned();
+            let (sigma_w, sigma_vw, sigma_v) = blocks(g);
             let kept = |i: usize| KEPT_CHANNELS[i];
             let sigma_kept =
                 SMatrix::<f64, KEPT, KEPT>::from_fn(|r, c| sigma_w[(kept(r), kept(c))]);
@@ -119,15 +112,26 @@ type Regression = (
     Matrix4<f64>,
 );
 
-fn regression(g: &JointGaussian, k: usize) -> Result<Regression, FitError> {
+/// A component's covariance blocks: `Σ_w`, `Σ_ẋw`, `Σ_ẋ`.
+fn blocks(
+    g: &JointGaussian,
+) -> (
+    Matrix6<f64>,
+    SMatrix<f64, VELOCITY_DIM, WRENCH_DIM>,
+    Matrix4<f64>,
+) {
     let cov = SMatrix::<f64, 10, 10>::from_fn(|r, c| g.covariance[r][c]);
-    let sigma_w: Matrix6<f64> = cov.fixed_view::<6, 6>(0, 0).into_owned();
-    let sigma_vw = cov
-        .fixed_view::<VELOCITY_DIM, WRENCH_DIM>(WRENCH_DIM, 0)
-        .into_owned();
-    let sigma_v: Matrix4<f64> = cov
-        .fixed_view::<VELOCITY_DIM, VELOCITY_DIM>(WRENCH_DIM, WRENCH_DIM)
-        .into_owned();
+    (
+        cov.fixed_view::<WRENCH_DIM, WRENCH_DIM>(0, 0).into_owned(),
+        cov.fixed_view::<VELOCITY_DIM, WRENCH_DIM>(WRENCH_DIM, 0)
+            .into_owned(),
+        cov.fixed_view::<VELOCITY_DIM, VELOCITY_DIM>(WRENCH_DIM, WRENCH_DIM)
+            .into_owned(),
+    )
+}
+
+fn regression(g: &JointGaussian, k: usize) -> Result<Regression, FitError> {
+    let (sigma_w, sigma_vw, sigma_v) = blocks(g);
     let chol = Cholesky::new(sigma_w).ok_or(FitError::NotPositiveDefinite { component: k })?;
     let gain = chol.solve(&sigma_vw.transpose()).transpose();
     let residual = sigma_v - gain * sigma_vw.transpose();

@@ -554,3 +554,28 @@ fn pegctl_record_killed_mid_trial_leaves_a_readable_log() {
     let expected: Vec<u32> = (0..3000).filter(|s| !(100..103).contains(s)).collect();
     assert_eq!(seqs, expected[..seqs.len()]);
 }
+
+/// Found by fuzzing (tools/fuzz, `demo_log`): record indices whose gaps add up past
+/// `u64::MAX` overflowed the lost-record count (a panic in a debug build).
+#[test]
+fn record_indices_whose_gaps_overflow_u64_are_counted_saturated() {
+    let crc = crc::Crc::<u32>::new(&crc::CRC_32_ISCSI);
+    let frame = |body: Vec<u8>| {
+        let mut payload = body.clone();
+        payload.extend_from_slice(&crc.checksum(&body).to_le_bytes());
+        let mut f = cobs::encode_vec(&payload);
+        f.push(0);
+        f
+    };
+    let mut bytes = frame(postcard::to_stdvec(&header()).unwrap());
+    for index in [u64::MAX - 1, 0, u64::MAX - 1] {
+        let entry = host::record::Entry {
+            index,
+            record: sample(1, None),
+        };
+        bytes.extend(frame(postcard::to_stdvec(&entry).unwrap()));
+    }
+    let log = parse_log(&bytes).expect("a log with odd indices still reads");
+    assert_eq!(log.records.len(), 3);
+    assert_eq!(log.report.lost_records, u64::MAX);
+}

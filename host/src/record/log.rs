@@ -238,7 +238,11 @@ pub fn parse_log(bytes: &[u8]) -> Result<Log, LogError> {
         });
         match entry {
             Ok(entry) => {
-                report.lost_records += entry.index.saturating_sub(next_index);
+                // Saturating: indices are outside bytes, and their gaps can add past
+                // u64 (a panic found by fuzzing, tools/fuzz `demo_log`).
+                report.lost_records = report
+                    .lost_records
+                    .saturating_add(entry.index.saturating_sub(next_index));
                 next_index = entry.index.saturating_add(1);
                 damaged_since_good = 0;
                 report.records += 1;
@@ -263,7 +267,7 @@ pub fn parse_log(bytes: &[u8]) -> Result<Log, LogError> {
         }
     }
     // Damaged frames after the last good record are not covered by a numbering gap.
-    report.lost_records += damaged_since_good;
+    report.lost_records = report.lost_records.saturating_add(damaged_since_good);
     Ok(Log {
         header,
         records,

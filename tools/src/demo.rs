@@ -8,7 +8,6 @@
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
 
 use host::controller::{FeedSchedule, InsertionSettings, Outcome, SearchSettings};
@@ -203,41 +202,19 @@ fn run_condition(
     jobs: usize,
     bar: &ProgressBar,
 ) -> Result<Vec<CellTrial>, Error> {
-    let next = AtomicUsize::new(0);
-    let mut results: Vec<(u64, Result<CellTrial, String>)> = std::thread::scope(|s| {
-        let workers: Vec<_> = (0..jobs.max(1))
-            .map(|_| {
-                s.spawn(|| {
-                    let mut done = Vec::new();
-                    loop {
-                        let k = next.fetch_add(1, Ordering::Relaxed) as u64;
-                        if k >= count {
-                            break done;
-                        }
-                        let m = misalignment(
-                            seed,
-                            k,
-                            condition.offset_mm * 1e-3,
-                            condition.tilt_deg.to_radians(),
-                        );
-                        let trial = trials::run(gmr, cell, &m, adjust, None, Default::default())
-                            .map_err(|e| e.to_string());
-                        bar.inc(1);
-                        done.push((k, trial));
-                    }
-                })
-            })
-            .collect();
-        workers
-            .into_iter()
-            .flat_map(|w| w.join().unwrap_or_default())
-            .collect()
-    });
-    results.sort_by_key(|(k, _)| *k);
-    results
-        .into_iter()
-        .map(|(k, r)| r.map_err(|e| format!("trial {k}: {e}").into()))
-        .collect()
+    let results = crate::parallel_map(count as usize, jobs, |k| {
+        let m = misalignment(
+            seed,
+            k as u64,
+            condition.offset_mm * 1e-3,
+            condition.tilt_deg.to_radians(),
+        );
+        let trial = trials::run(gmr, cell, &m, adjust, None, Default::default())
+            .map_err(|e| format!("trial {k}: {e}"));
+        bar.inc(1);
+        trial
+    })?;
+    Ok(results.into_iter().collect::<Result<_, _>>()?)
 }
 
 /// Writes a model file and compiles it, refusing one that fails Theorem 1.

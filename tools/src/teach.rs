@@ -79,33 +79,19 @@ pub struct Taught {
     pub held_out_first: Option<Vec<Sample>>,
 }
 
-/// Runs demonstrations `seeds` on both cores.
-pub fn demonstrations(seeds: std::ops::Range<u64>) -> Vec<(u64, Demonstration)> {
+/// Runs demonstrations `seeds` on both cores; those too short to fit the clocks from
+/// are left out.
+pub fn demonstrations(seeds: std::ops::Range<u64>) -> Result<Vec<(u64, Demonstration)>, Error> {
     let (expert, variability, rig) = (Expert::default(), Variability::default(), Rig::default());
-    let seeds: Vec<u64> = seeds.collect();
-    let mut out: Vec<(u64, Demonstration)> = std::thread::scope(|s| {
-        let handles: Vec<_> = seeds
-            .chunks(seeds.len().div_ceil(2).max(1))
-            .map(|chunk| {
-                s.spawn(move || {
-                    chunk
-                        .iter()
-                        .filter_map(|&seed| {
-                            demonstrate(&expert, &variability, &rig, 20e-3, 8.0, seed)
-                                .ok()
-                                .map(|d| (seed, d))
-                        })
-                        .collect::<Vec<_>>()
-                })
-            })
-            .collect();
-        handles
-            .into_iter()
-            .flat_map(|h| h.join().unwrap_or_default())
-            .collect()
-    });
-    out.sort_by_key(|(seed, _)| *seed);
-    out
+    let start = seeds.start;
+    let count = (seeds.end.saturating_sub(start)) as usize;
+    let runs = crate::parallel_map(count, 2, |k| {
+        let seed = start + k as u64;
+        demonstrate(&expert, &variability, &rig, 20e-3, 8.0, seed)
+            .ok()
+            .map(|d| (seed, d))
+    })?;
+    Ok(runs.into_iter().flatten().collect())
 }
 
 /// Writes each demonstration's log into `dir` and reads it back: the raw streams
@@ -157,7 +143,7 @@ pub fn teach(args: &TeachOptions) -> Result<Taught, Error> {
     let rig = Rig::default();
     let processing = processing(&rig);
     let start = std::time::Instant::now();
-    let taught = demonstrations(args.seed..args.seed + args.demos);
+    let taught = demonstrations(args.seed..args.seed + args.demos)?;
     let reached = taught.iter().filter(|(_, d)| d.reached).count();
     let mean_time =
         taught.iter().map(|(_, d)| d.duration).sum::<f64>() / taught.len().max(1) as f64;
@@ -257,7 +243,7 @@ pub fn teach(args: &TeachOptions) -> Result<Taught, Error> {
     print!("{text}");
 
     // Held-out demonstrations: the demonstrated corrective velocity against the model's.
-    let held = demonstrations(args.seed + args.demos..args.seed + args.demos + args.held_out);
+    let held = demonstrations(args.seed + args.demos..args.seed + args.demos + args.held_out)?;
     let held_raw = through_logs(&held, &rig, &demos_dir)?;
     let mut errors = Errors::default();
     let mut held_out_first = None;

@@ -1,7 +1,8 @@
-//! The critical lateral admittance of three robot loops against a stiff contact
+//! The critical lateral admittance of four robot loops against a stiff contact
 //! (`cargo run --release -p host --example delay_figures`), beside the paper's feed
 //! gain and the virtual cell's hand-set cap; docs/controller.md quotes the output.
 use host::delay_check::{DelayError, LoopProfile, critical_gain};
+use host::loop_settings::ArmSettings;
 
 fn main() -> Result<(), DelayError> {
     let k = 5e5; // N/m, the stiff default mount (docs/cell-parameters.md: chain ~8e5)
@@ -15,8 +16,12 @@ fn main() -> Result<(), DelayError> {
             LoopProfile::stream_motion(4e-3, 1, 16e-3, 20e-3, 25.0)?,
         ),
         (
-            "torque-level loop 1 ms, 2 ms delay, servo 50 Hz",
+            "torque-level loop 1 ms, 2 ms delay, an ideal 50 Hz velocity servo",
             LoopProfile::torque_loop(1e-3, 2e-3, Some(50.0))?,
+        ),
+        (
+            "the paper profile's arm (10 kg, K_P 1000 N·s/m, K_I 1 N/m) under its PI, 1 ms, 2 ms delay",
+            LoopProfile::velocity_pi(1e-3, 2e-3, 0.0, ArmSettings::paper().linear())?,
         ),
     ];
     println!("critical lateral admittance against k = {k:.0e} N/m (no margin):");

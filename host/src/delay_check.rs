@@ -152,6 +152,9 @@ pub enum DelayError {
         /// [`MAX_DELAY_CYCLES`].
         max: usize,
     },
+    /// A profile with both a servo bandwidth and an arm (they model the same stage).
+    #[error("a loop profile has a servo bandwidth or an arm, not both")]
+    ArmAndServo,
     /// The eigenvalue solver did not converge.
     #[error("the eigenvalue solver did not converge")]
     Eigen,
@@ -207,8 +210,39 @@ pub struct LoopProfile {
     /// [`shaping_lag`] derives it from a jerk limiter's limits.
     pub shaping_lag: f64,
     /// Bandwidth `f_s` of the servo as a critically damped second order
-    /// `ω²/(s + ω)²`, `ω = 2π f_s` (`None`: an ideal servo).
+    /// `ω²/(s + ω)²`, `ω = 2π f_s` (`None`: an ideal servo, or the arm below).
     pub servo_bandwidth_hz: Option<f64>,
+    /// A dynamic arm end under a velocity PI, which the contact loads, in place of a
+    /// servo the contact cannot move (`None`: the servo above). Not with a bandwidth.
+    pub arm: Option<ArmDynamics>,
+}
+
+/// One axis of an arm end under a velocity PI at torque level, the loop Theorem 1
+/// models: `m ẍ = K_P (ẋ_c − ẋ) + K_I (x_c − x) − k x`, with `ẋ_c` the (shaped)
+/// admittance command and `k x` the contact's push. Unlike a position servo, the
+/// contact moves this arm: against a stiff contact it pushes with `K_P ẋ_c` (plus the
+/// slow integral `K_I (x_c − x)`), and the arm's mass on the contact stiffness is a
+/// resonance the PI damps. Linear (kg, N·s/m, N/m) or angular (kg·m², N·m·s/rad,
+/// N·m/rad). The PI is modelled continuous; a real one is sampled (the virtual cell
+/// holds it for its 1 ms period), which the in-cell test (`tools/tests/delay_in_cell.rs`)
+/// covers.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ArmDynamics {
+    /// Effective mass (or inertia) of the arm end.
+    pub mass: f64,
+    /// Velocity gain `K_P`.
+    pub kp: f64,
+    /// Position (integral) gain `K_I`; 0 leaves `x_c` out of the loop.
+    pub ki: f64,
+}
+
+impl ArmDynamics {
+    fn validate(&self) -> Result<(), DelayError> {
+        positive("arm mass", self.mass)?;
+        non_negative("arm K_P", self.kp)?;
+        non_negative("arm K_I", self.ki)?;
+        Ok(())
+    }
 }
 
 impl LoopProfile {
@@ -225,6 +259,27 @@ impl LoopProfile {
             transport_delay,
             shaping_lag,
             servo_bandwidth_hz,
+            arm: None,
+        };
+        p.validate()?;
+        Ok(p)
+    }
+
+    /// A torque-level velocity PI on the arm's dynamics ([`ArmDynamics`]) at `cycle`,
+    /// `transport_delay` from reading the wrench to the new velocity reference, the
+    /// command shaping's `shaping_lag` before it.
+    pub fn velocity_pi(
+        cycle: f64,
+        transport_delay: f64,
+        shaping_lag: f64,
+        arm: ArmDynamics,
+    ) -> Result<Self, DelayError> {
+        let p = Self {
+            cycle,
+            transport_delay,
+            shaping_lag,
+            servo_bandwidth_hz: None,
+            arm: Some(arm),
         };
         p.validate()?;
         Ok(p)
@@ -281,6 +336,12 @@ impl LoopProfile {
         if let Some(f) = self.servo_bandwidth_hz {
             positive("servo bandwidth", f)?;
         }
+        if let Some(arm) = &self.arm {
+            arm.validate()?;
+            if self.servo_bandwidth_hz.is_some() {
+                return Err(DelayError::ArmAndServo);
+            }
+        }
         let cycles = self.transport_delay / self.cycle;
         if cycles > MAX_DELAY_CYCLES as f64 {
             return Err(DelayError::DelayTooLong {
@@ -291,13 +352,18 @@ impl LoopProfile {
         Ok(())
     }
 
-    /// A natural time scale of the loop (s): cycle, delay, lag and the servo's mean
-    /// delay `2/ω`. The critical loop gain is of order its inverse.
+    /// A natural time scale of the loop (s): cycle, delay, lag, the servo's mean
+    /// delay `2/ω` and the arm's velocity time constant `m/K_P`. The critical loop
+    /// gain is of order its inverse.
     fn time_scale(&self) -> f64 {
         self.cycle
             + self.transport_delay
             + self.shaping_lag
             + self.servo_bandwidth_hz.map_or(0.0, |f| 2.0 / (TAU * f))
+            + self
+                .arm
+                .filter(|a| a.kp > 0.0)
+                .map_or(0.0, |a| a.mass / a.kp)
     }
 }
 
@@ -462,11 +528,10 @@ impl AxisLoop {
     /// `(k, critical admittance at k)` over the grid.
     fn criticals(&self) -> Result<Vec<(f64, f64)>, DelayError> {
         self.stiffness.validate()?;
-        let plant = Plant::new(&self.profile)?;
         self.stiffness
             .grid()
             .into_iter()
-            .map(|k| Ok((k, plant.critical_scale(Gain::Real(k))?)))
+            .map(|k| Ok((k, critical_scale(&self.profile, k, Gain::Real(k))?)))
             .collect()
     }
 }
@@ -489,10 +554,11 @@ pub struct CellLoops {
 /// gains. Found by a geometric scan up from a gain well inside it (every scanned gain
 /// stable) to the first unstable one, then bisection; a stable window beyond the first
 /// unstable gain (none seen for these loops) would not count, since an admittance
-/// varying through it would cross the unstable one.
+/// varying through it would cross the unstable one. This is the loop exactly as
+/// `profile` gives it; [`AxisLoop::limit`] also takes the shaping's other end.
 pub fn critical_gain(profile: &LoopProfile, k: f64) -> Result<f64, DelayError> {
     let k = positive("stiffness", k)?;
-    Plant::new(profile)?.critical_scale(Gain::Real(k))
+    Plant::new(profile, k)?.critical_scale(Gain::Real(k))
 }
 
 /// The spectral radius of the sampled loop with admittance `a` against stiffness `k`
@@ -500,7 +566,7 @@ pub fn critical_gain(profile: &LoopProfile, k: f64) -> Result<f64, DelayError> {
 pub fn spectral_radius(profile: &LoopProfile, a: f64, k: f64) -> Result<f64, DelayError> {
     let a = finite("admittance", a)?;
     let k = non_negative("stiffness", k)?;
-    Plant::new(profile)?.radius(Gain::Real(a * k))
+    Plant::new(profile, k)?.radius(Gain::Real(a * k))
 }
 
 /// The cap an admittance must stay under, lateral and tilt: each axis's critical
@@ -537,6 +603,23 @@ pub fn derived_feed(
         feed_speed: speed,
         ..feed
     })
+}
+
+/// The smallest critical scale of gain `c` against stiffness `k` over the shaping's
+/// two ends: a jerk limiter passes a step below `jerk·T²` in one cycle (no lag) and
+/// takes its lag on the largest, and which end is worse depends on the loop (a lag
+/// costs an integrator behind a delay phase, but filters an arm's resonance). So
+/// with a lag the profile is checked with it and without it.
+fn critical_scale(profile: &LoopProfile, k: f64, c: Gain) -> Result<f64, DelayError> {
+    let with = Plant::new(profile, k)?.critical_scale(c)?;
+    if profile.shaping_lag == 0.0 {
+        return Ok(with);
+    }
+    let unshaped = LoopProfile {
+        shaping_lag: 0.0,
+        ..*profile
+    };
+    Ok(with.min(Plant::new(&unshaped, k)?.critical_scale(c)?))
 }
 
 /// A loop gain `a k` (1/s): real, or complex (an eigenvalue of a 2×2 block times `k`).
@@ -584,11 +667,18 @@ struct Plant {
 }
 
 impl Plant {
-    fn new(p: &LoopProfile) -> Result<Self, DelayError> {
+    /// The chain of `p` closed against stiffness `k` (which only an arm's dynamics
+    /// depend on: a servo's motion is the contact's input, an arm's is loaded by it).
+    fn new(p: &LoopProfile, k: f64) -> Result<Self, DelayError> {
         p.validate()?;
+        non_negative("stiffness", k)?;
         let lag = p.shaping_lag > 0.0;
         let servo = p.servo_bandwidth_hz.map(|f| TAU * f);
-        let n = usize::from(lag) + if servo.is_some() { 2 } else { 0 } + 1;
+        // The arm's states: x_c (when K_I couples it), ẋ, x.
+        let arm_states = p.arm.map_or(0, |a| if a.ki > 0.0 { 3 } else { 2 });
+        let n = usize::from(lag)
+            + if servo.is_some() { 2 } else { 0 }
+            + if p.arm.is_some() { arm_states } else { 1 };
         // The augmented generator [[A, b], [0, 0]]: its exponential holds e^{At} and
         // ∫₀ᵗ e^{As} b ds.
         let mut generator = DMatrix::<f64>::zeros(n + 1, n + 1);
@@ -610,7 +700,24 @@ impl Plant {
             feed = y;
             next += 2;
         }
-        generator[(next, feed)] += 1.0;
+        match p.arm {
+            // m ẍ = K_P (r − ẋ) + K_I (x_c − x) − k x, ẋ_c = r: position last.
+            Some(arm) => {
+                let (v, x) = (n - 2, n - 1);
+                let m = arm.mass;
+                generator[(x, v)] = 1.0;
+                generator[(v, v)] = -arm.kp / m;
+                generator[(v, feed)] += arm.kp / m;
+                generator[(v, x)] = -(arm.ki + k) / m;
+                if arm.ki > 0.0 {
+                    let xc = next;
+                    generator[(xc, feed)] += 1.0;
+                    generator[(v, xc)] = arm.ki / m;
+                }
+            }
+            // The position integrates the achieved velocity.
+            None => generator[(next, feed)] += 1.0,
+        }
         let exp = |t: f64| (&generator * t).exp();
         let t = p.cycle;
         let ratio = p.transport_delay / t;
@@ -1032,7 +1139,7 @@ fn block_eigenvalues(b: &Matrix2<f64>) -> Vec<Gain> {
 /// admittance at each grid point.
 fn block_margin(
     b: &Matrix2<f64>,
-    plant: &Plant,
+    profile: &LoopProfile,
     criticals: &[(f64, f64)],
 ) -> Result<f64, DelayError> {
     let norm = b.norm();
@@ -1051,7 +1158,7 @@ fn block_margin(
             let m = match lambda {
                 Gain::Real(l) if l > 0.0 => critical / l,
                 Gain::Real(_) => 0.0,
-                Gain::Complex(..) => plant.critical_scale(lambda.scaled(k))?,
+                Gain::Complex(..) => critical_scale(profile, k, lambda.scaled(k))?,
             };
             margin = margin.min(m);
         }
@@ -1061,12 +1168,12 @@ fn block_margin(
 
 fn block_verdict(
     b: &Matrix2<f64>,
-    plant: &Plant,
+    profile: &LoopProfile,
     criticals: &[(f64, f64)],
     margin: GainMargin,
 ) -> Result<BlockVerdict, DelayError> {
     let (sym_max, sym_min, skew) = sym_figures(b);
-    let loop_margin = block_margin(b, plant, criticals)?;
+    let loop_margin = block_margin(b, profile, criticals)?;
     Ok(BlockVerdict {
         sym_max,
         sym_min,
@@ -1127,13 +1234,11 @@ pub fn check(
     margin: GainMargin,
 ) -> Result<DelayReport, DelayError> {
     let axes = [&loops.lateral, &loops.tilt];
-    let mut plants = Vec::with_capacity(2);
     let mut criticals = Vec::with_capacity(2);
     let mut limits = Vec::with_capacity(2);
     for axis in axes {
         let c = axis.criticals()?;
         limits.push(AxisLimit::from_criticals(&c, margin));
-        plants.push(Plant::new(&axis.profile)?);
         criticals.push(c);
     }
     let (lateral, tilt) = (limits[0], limits[1]);
@@ -1147,8 +1252,8 @@ pub fn check(
         let (lat, til) = blocks_of(&c.admittance());
         components.push(ComponentVerdict {
             index,
-            lateral: block_verdict(&lat, &plants[0], &criticals[0], margin)?,
-            tilt: block_verdict(&til, &plants[1], &criticals[1], margin)?,
+            lateral: block_verdict(&lat, &axes[0].profile, &criticals[0], margin)?,
+            tilt: block_verdict(&til, &axes[1].profile, &criticals[1], margin)?,
         });
     }
     let max_sym = |f: fn(&ComponentVerdict) -> &BlockVerdict| {
@@ -1225,14 +1330,19 @@ impl fmt::Display for LoopProfile {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         write!(
             f,
-            "cycle {:.1} ms, delay {:.1} ms, shaping lag {:.1} ms, servo ",
+            "cycle {:.1} ms, delay {:.1} ms, shaping lag {:.1} ms, ",
             self.cycle * 1e3,
             self.transport_delay * 1e3,
             self.shaping_lag * 1e3
         )?;
-        match self.servo_bandwidth_hz {
-            Some(hz) => write!(f, "{hz:.0} Hz"),
-            None => write!(f, "ideal"),
+        match (self.servo_bandwidth_hz, self.arm) {
+            (Some(hz), _) => write!(f, "servo {hz:.0} Hz"),
+            (None, Some(arm)) => write!(
+                f,
+                "arm under a velocity PI (mass {}, K_P {}, K_I {})",
+                arm.mass, arm.kp, arm.ki
+            ),
+            (None, None) => write!(f, "servo ideal"),
         }
     }
 }
@@ -1360,7 +1470,7 @@ mod tests {
         // 1/(s(1 + sτ)) with a ZOH: x[n+1] = x + T u − τ(1 − e^{−T/τ}) (u − v), etc.;
         // the position row of Γ is T − τ(1 − e^{−T/τ}).
         let (t, tau) = (0.008, 0.02);
-        let p = Plant::new(&LoopProfile::new(t, 0.0, tau, None).unwrap()).unwrap();
+        let p = Plant::new(&LoopProfile::new(t, 0.0, tau, None).unwrap(), 0.0).unwrap();
         let e = (-t / tau).exp();
         assert!((p.phi[(0, 0)] - e).abs() < 1e-12);
         assert!((p.phi[(1, 0)] - tau * (1.0 - e)).abs() < 1e-12);
@@ -1372,7 +1482,7 @@ mod tests {
     fn a_fractional_delay_splits_the_hold() {
         // Ideal integrator, delay 1.25 T: Γ_now = 0.75 T on u[n−1], Γ_prev = 0.25 T on u[n−2].
         let t = 0.004;
-        let p = Plant::new(&LoopProfile::ideal(t, 1.25 * t).unwrap()).unwrap();
+        let p = Plant::new(&LoopProfile::ideal(t, 1.25 * t).unwrap(), 0.0).unwrap();
         assert_eq!(p.m, 1);
         assert!((p.gamma_now[0] - 0.75 * t).abs() < 1e-15);
         assert!((p.gamma_prev[0] - 0.25 * t).abs() < 1e-15);
@@ -1421,7 +1531,7 @@ mod tests {
     fn the_characteristic_polynomial_of_the_pure_delay_loop() {
         // d = 2, integer: z³(z − 1) + g T z²... i.e. z (z³ − z² + g) with g = a k T.
         let t = 0.002;
-        let plant = Plant::new(&LoopProfile::ideal(t, 2.0 * t).unwrap()).unwrap();
+        let plant = Plant::new(&LoopProfile::ideal(t, 2.0 * t).unwrap(), 0.0).unwrap();
         let p = plant.characteristic(Gain::Real(100.0));
         let expected = [0.0, 100.0 * t, 0.0, -1.0, 1.0];
         assert_eq!(p.len(), expected.len());
@@ -1459,7 +1569,7 @@ mod tests {
             LoopProfile::ideal(0.001, 0.0035).unwrap(),
         ];
         for p in profiles {
-            let plant = Plant::new(&p).unwrap();
+            let plant = Plant::new(&p, 1.0).unwrap();
             let crit = plant.critical_scale(Gain::Real(1.0)).unwrap();
             for i in 1..60 {
                 let g = crit * f64::from(i) * 0.05;

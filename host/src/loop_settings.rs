@@ -5,8 +5,11 @@
 use serde::Deserialize;
 
 use crate::delay_check::{
-    AxisLoop, CellLoops, DelayError, GainMargin, LoopProfile, StiffnessRange, shaping_lag,
+    ArmDynamics, AxisLoop, CellLoops, DelayError, GainMargin, LoopProfile, StiffnessRange,
+    shaping_lag,
 };
+use nalgebra::{Matrix6, Vector6};
+use shared::stability::LoopGains;
 
 /// The jerk limiter's limits (`InsertionSettings::paper`'s): linear 5 m/s³, 0.5 m/s²;
 /// angular 20 rad/s³, 5 rad/s².
@@ -30,8 +33,12 @@ pub struct LoopSettings {
     pub linear_shaping_lag_ms: f64,
     /// The same on the tilt axes, ms.
     pub tilt_shaping_lag_ms: f64,
-    /// The servo's (or velocity loop's) bandwidth, Hz; absent: ideal.
+    /// The position servo's bandwidth, Hz; absent: ideal, or the arm below.
     pub servo_bandwidth_hz: Option<f64>,
+    /// `[delay.arm]`: the arm end a torque-level velocity PI drives, which the contact
+    /// loads (the `paper` preset); absent: the servo above, which it cannot move.
+    #[serde(default)]
+    pub arm: Option<ArmSettings>,
     /// The lateral contact stiffness range `[min, max]` the loop closes against, N/m.
     pub lateral_stiffness_n_per_m: [f64; 2],
     /// The rotational contact stiffness range `[min, max]`, N·m/rad.
@@ -40,6 +47,97 @@ pub struct LoopSettings {
     pub axial_stiffness_n_per_m: [f64; 2],
     /// Gain margin a model must keep (≥ 1; 2 is 6 dB).
     pub gain_margin: f64,
+}
+
+/// The loop model Theorem 1 is checked against, in the units an engineer sets.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StabilitySettings {
+    /// Environment damping on x, y, z (N·s/m).
+    pub kd_linear: f64,
+    /// Environment damping about x, y, z (N·m·s/rad).
+    pub kd_angular: f64,
+    /// Position gain `K_I`, the same on every axis.
+    pub ki: f64,
+    /// Largest `|b^i|` accepted as `μ̄ = 0` (m/s and rad/s).
+    pub preload_tolerance: f64,
+}
+
+impl Default for StabilitySettings {
+    fn default() -> Self {
+        Self {
+            kd_linear: 1000.0,
+            kd_angular: 1.0,
+            ki: 1.0,
+            preload_tolerance: 1e-4,
+        }
+    }
+}
+
+impl StabilitySettings {
+    /// The gains, with the paper's design rule `K_P = K_dᵀ`.
+    pub fn gains(&self) -> LoopGains {
+        let (l, a) = (self.kd_linear, self.kd_angular);
+        let kd = Matrix6::from_diagonal(&Vector6::new(l, l, l, a, a, a));
+        LoopGains::design_rule(kd, Matrix6::identity() * self.ki)
+    }
+}
+
+/// `[delay.arm]`: the arm end under the velocity PI `F = K_P(ẋ_c − ẋ) + K_I(x_c − x)`,
+/// per axis ([`ArmDynamics`]): its mass for the lateral and feed rows, its inertia for
+/// tilt.
+#[derive(Clone, Copy, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ArmSettings {
+    /// Effective Cartesian mass of the arm end, kg.
+    pub mass_kg: f64,
+    /// Effective rotational inertia of the arm end, kg·m².
+    pub inertia_kg_m2: f64,
+    /// `K_P`, linear, N·s/m.
+    pub kp_linear_n_s_per_m: f64,
+    /// `K_P`, angular, N·m·s/rad.
+    pub kp_angular_nm_s_per_rad: f64,
+    /// `K_I`, linear, N/m.
+    pub ki_linear_n_per_m: f64,
+    /// `K_I`, angular, N·m/rad.
+    pub ki_angular_nm_per_rad: f64,
+}
+
+impl ArmSettings {
+    /// The paper profile's arm: 10 kg and 0.05 kg·m² (*assumed*, the heavy end: no
+    /// figure found for the LR Mate 200iD/7L; a 6-axis arm's end mass with its
+    /// reflected motor inertia is of order a few to tens of kg, and the impact force
+    /// grows as √m), and the stability report's gains with [P]'s rule `K_P = K_dᵀ`
+    /// (`StabilitySettings::default`, *assumed*: [P] gives no number). The virtual
+    /// cell's `paper` arm is this one.
+    pub fn paper() -> Self {
+        let gains = StabilitySettings::default();
+        Self {
+            mass_kg: 10.0,
+            inertia_kg_m2: 0.05,
+            kp_linear_n_s_per_m: gains.kd_linear,
+            kp_angular_nm_s_per_rad: gains.kd_angular,
+            ki_linear_n_per_m: gains.ki,
+            ki_angular_nm_per_rad: gains.ki,
+        }
+    }
+
+    /// The linear axes' dynamics.
+    pub fn linear(&self) -> ArmDynamics {
+        ArmDynamics {
+            mass: self.mass_kg,
+            kp: self.kp_linear_n_s_per_m,
+            ki: self.ki_linear_n_per_m,
+        }
+    }
+
+    /// The tilt axes' dynamics.
+    pub fn angular(&self) -> ArmDynamics {
+        ArmDynamics {
+            mass: self.inertia_kg_m2,
+            kp: self.kp_angular_nm_s_per_rad,
+            ki: self.ki_angular_nm_per_rad,
+        }
+    }
 }
 
 /// The lateral chain in series at the peg tip (docs/cell-parameters.md §2: Mini45 7.4e7,
@@ -66,6 +164,7 @@ impl LoopSettings {
             linear_shaping_lag_ms: shaping_lag(LARGEST_STEP.0, JERK.0, ACCEL.0)? * 1e3,
             tilt_shaping_lag_ms: shaping_lag(LARGEST_STEP.1, JERK.1, ACCEL.1)? * 1e3,
             servo_bandwidth_hz: Some(25.0),
+            arm: None,
             lateral_stiffness_n_per_m: LATERAL_CHAIN,
             tilt_stiffness_nm_per_rad: TILT_CHAIN,
             axial_stiffness_n_per_m: AXIAL_CHAIN,
@@ -73,16 +172,18 @@ impl LoopSettings {
         })
     }
 
-    /// The loop Theorem 1 models: a torque-level Cartesian velocity loop at 1 kHz, one
-    /// cycle to read and one to act (2 ms, assumed), the same jerk limiter, a 50 Hz
-    /// velocity loop (assumed), the sourced chain stiffness, 6 dB margin.
+    /// The loop Theorem 1 models: a torque-level Cartesian velocity PI at 1 kHz, one
+    /// cycle to read and one to act (2 ms, assumed), the same jerk limiter, on the
+    /// paper arm's dynamics ([`ArmSettings::paper`]), the sourced chain stiffness, 6 dB
+    /// margin.
     pub fn paper() -> Result<Self, DelayError> {
         Ok(Self {
             cycle_ms: 1.0,
             transport_delay_ms: 2.0,
             linear_shaping_lag_ms: shaping_lag(LARGEST_STEP.0, JERK.0, ACCEL.0)? * 1e3,
             tilt_shaping_lag_ms: shaping_lag(LARGEST_STEP.1, JERK.1, ACCEL.1)? * 1e3,
-            servo_bandwidth_hz: Some(50.0),
+            servo_bandwidth_hz: None,
+            arm: Some(ArmSettings::paper()),
             lateral_stiffness_n_per_m: LATERAL_CHAIN,
             tilt_stiffness_nm_per_rad: TILT_CHAIN,
             axial_stiffness_n_per_m: AXIAL_CHAIN,
@@ -103,22 +204,39 @@ impl LoopSettings {
     /// The loops and margin the check takes, every number checked.
     pub fn loops(&self) -> Result<(CellLoops, GainMargin), DelayError> {
         let ms = 1e-3;
-        let axis = |lag_ms: f64, k: [f64; 2]| {
-            AxisLoop::new(
-                LoopProfile::new(
-                    self.cycle_ms * ms,
-                    self.transport_delay_ms * ms,
-                    lag_ms * ms,
-                    self.servo_bandwidth_hz,
-                )?,
-                StiffnessRange::new(k[0], k[1])?,
-            )
+        let axis = |lag_ms: f64, arm: Option<ArmDynamics>, k: [f64; 2]| {
+            let (cycle, delay, lag) = (
+                self.cycle_ms * ms,
+                self.transport_delay_ms * ms,
+                lag_ms * ms,
+            );
+            let profile = match arm {
+                Some(arm) if self.servo_bandwidth_hz.is_none() => {
+                    LoopProfile::velocity_pi(cycle, delay, lag, arm)?
+                }
+                Some(_) => return Err(DelayError::ArmAndServo),
+                None => LoopProfile::new(cycle, delay, lag, self.servo_bandwidth_hz)?,
+            };
+            AxisLoop::new(profile, StiffnessRange::new(k[0], k[1])?)
         };
+        let (linear, angular) = (self.arm.map(|a| a.linear()), self.arm.map(|a| a.angular()));
         Ok((
             CellLoops {
-                lateral: axis(self.linear_shaping_lag_ms, self.lateral_stiffness_n_per_m)?,
-                tilt: axis(self.tilt_shaping_lag_ms, self.tilt_stiffness_nm_per_rad)?,
-                axial: axis(self.linear_shaping_lag_ms, self.axial_stiffness_n_per_m)?,
+                lateral: axis(
+                    self.linear_shaping_lag_ms,
+                    linear,
+                    self.lateral_stiffness_n_per_m,
+                )?,
+                tilt: axis(
+                    self.tilt_shaping_lag_ms,
+                    angular,
+                    self.tilt_stiffness_nm_per_rad,
+                )?,
+                axial: axis(
+                    self.linear_shaping_lag_ms,
+                    linear,
+                    self.axial_stiffness_n_per_m,
+                )?,
             },
             GainMargin::new(self.gain_margin)?,
         ))

@@ -3,44 +3,13 @@
 
 use std::fmt::Write as _;
 
-use nalgebra::{Matrix6, Vector3, Vector6};
+use nalgebra::Vector3;
 use shared::admittance::{AdmittanceLaw, FeedLaw, TwistLimits};
 use shared::frames::{Tip, Wrench};
 use shared::gmr::CellGmr;
-use shared::stability::{self, Condition, LoopGains, StabilityReport};
+use shared::stability::{self, Condition, StabilityReport};
 
-/// The loop model Theorem 1 is checked against, in the units an engineer sets.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct StabilitySettings {
-    /// Environment damping on x, y, z (N·s/m).
-    pub kd_linear: f64,
-    /// Environment damping about x, y, z (N·m·s/rad).
-    pub kd_angular: f64,
-    /// Position gain `K_I`, the same on every axis.
-    pub ki: f64,
-    /// Largest `|b^i|` accepted as `μ̄ = 0` (m/s and rad/s).
-    pub preload_tolerance: f64,
-}
-
-impl Default for StabilitySettings {
-    fn default() -> Self {
-        Self {
-            kd_linear: 1000.0,
-            kd_angular: 1.0,
-            ki: 1.0,
-            preload_tolerance: 1e-4,
-        }
-    }
-}
-
-impl StabilitySettings {
-    /// The gains, with the paper's design rule `K_P = K_dᵀ`.
-    pub fn gains(&self) -> LoopGains {
-        let (l, a) = (self.kd_linear, self.kd_angular);
-        let kd = Matrix6::from_diagonal(&Vector6::new(l, l, l, a, a, a));
-        LoopGains::design_rule(kd, Matrix6::identity() * self.ki)
-    }
-}
+pub use crate::loop_settings::StabilitySettings;
 
 fn verdict(c: &Condition) -> &'static str {
     if c.holds { "holds" } else { "FAILS" }

@@ -7,8 +7,8 @@
 use std::f64::consts::{PI, TAU};
 
 use host::delay_check::{
-    AxisLoop, CellLoops, DelayError, GainMargin, JacobianProbe, LoopProfile, StiffnessRange, check,
-    critical_gain, derived_cap, derived_feed, spectral_radius,
+    ArmDynamics, AxisLoop, CellLoops, DelayError, GainMargin, JacobianProbe, LoopProfile,
+    StiffnessRange, check, critical_gain, derived_cap, derived_feed, spectral_radius,
 };
 use nalgebra::{Matrix2, Matrix4, Matrix6, SMatrix, Vector3, Vector6};
 use shared::admittance::FeedLaw;
@@ -112,36 +112,43 @@ fn the_stable_gains_are_an_interval_from_zero() {
 
 /// The loop on `p` identical axes with `u = B w`, `w = −k x`, simulated in continuous
 /// time: every cycle the sampled command is queued to act `transport_delay` later, and
-/// the lag, servo and integrator are stepped by RK4 between events. Returns the
-/// largest |x| (over the axes) at each sample.
+/// the lag, servo (or arm) and integrator are stepped by RK4 between events. Returns
+/// the largest |x| (over the axes) at each sample.
 fn simulate(profile: &LoopProfile, b: &[Vec<f64>], k: f64, cycles: usize) -> Vec<f64> {
     let axes = b.len();
     let t = profile.cycle;
     let tau = profile.shaping_lag;
     let omega = profile.servo_bandwidth_hz.map(|f| TAU * f);
-    // Per axis: [lag, servo position, servo rate, position].
-    let mut state = vec![[0.0f64; 4]; axes];
+    let arm = profile.arm;
+    // Per axis: [lag, servo position, servo rate, position, arm velocity, x_c].
+    const X: usize = 3;
+    let mut state = vec![[0.0f64; 6]; axes];
     for (i, s) in state.iter_mut().enumerate() {
-        s[3] = 1e-3 * (1.0 + i as f64); // an initial offset (not along an eigenvector)
+        s[X] = 1e-3 * (1.0 + i as f64); // an initial offset (not along an eigenvector)
     }
     let mut active = vec![0.0f64; axes];
     let mut queue: std::collections::VecDeque<(f64, Vec<f64>)> = Default::default();
-    let deriv = |s: &[f64; 4], u: f64| -> [f64; 4] {
+    let deriv = |s: &[f64; 6], u: f64| -> [f64; 6] {
         let v = if tau > 0.0 { s[0] } else { u };
         let dv = if tau > 0.0 { (u - s[0]) / tau } else { 0.0 };
+        if let Some(arm) = arm {
+            // m ẍ = K_P (r − ẋ) + K_I (x_c − x) − k x, ẋ_c = r, written out here.
+            let force = arm.kp * (v - s[4]) + arm.ki * (s[5] - s[X]) - k * s[X];
+            return [dv, 0.0, 0.0, s[4], force / arm.mass, v];
+        }
         let (y, dy, ddy) = match omega {
             Some(w) => (s[1], s[2], w * w * (v - s[1]) - 2.0 * w * s[2]),
             None => (v, 0.0, 0.0),
         };
-        [dv, dy, ddy, y]
+        [dv, dy, ddy, y, 0.0, 0.0]
     };
-    let rk4 = |s: &mut [f64; 4], u: f64, h: f64| {
-        let add = |a: &[f64; 4], d: &[f64; 4], f: f64| core::array::from_fn(|i| a[i] + f * d[i]);
+    let rk4 = |s: &mut [f64; 6], u: f64, h: f64| {
+        let add = |a: &[f64; 6], d: &[f64; 6], f: f64| core::array::from_fn(|i| a[i] + f * d[i]);
         let k1 = deriv(s, u);
         let k2 = deriv(&add(s, &k1, h / 2.0), u);
         let k3 = deriv(&add(s, &k2, h / 2.0), u);
         let k4 = deriv(&add(s, &k3, h), u);
-        for i in 0..4 {
+        for i in 0..6 {
             s[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
         }
     };
@@ -152,12 +159,18 @@ fn simulate(profile: &LoopProfile, b: &[Vec<f64>], k: f64, cycles: usize) -> Vec
     if let Some(w) = omega {
         h_max = h_max.min(0.05 / w);
     }
+    if let Some(arm) = arm {
+        h_max = h_max.min(0.05 / (k / arm.mass).sqrt());
+        if arm.kp > 0.0 {
+            h_max = h_max.min(0.05 * arm.mass / arm.kp);
+        }
+    }
     let mut out = Vec::with_capacity(cycles);
     for n in 0..cycles {
         let now = n as f64 * t;
-        out.push(state.iter().map(|s| s[3].abs()).fold(0.0, f64::max));
+        out.push(state.iter().map(|s| s[X].abs()).fold(0.0, f64::max));
         let u: Vec<f64> = (0..axes)
-            .map(|i| (0..axes).map(|j| -b[i][j] * k * state[j][3]).sum())
+            .map(|i| (0..axes).map(|j| -b[i][j] * k * state[j][X]).sum())
             .collect();
         queue.push_back((now + profile.transport_delay, u));
         let end = now + t;
@@ -232,6 +245,83 @@ fn gains_it_passes_decay_and_gains_it_refuses_grow_in_the_simulation() {
             }
         }
     }
+}
+
+/// The paper profile's arm (10 kg, K_P 1000 N·s/m, K_I 1 N/m, the virtual cell's
+/// assumed values) and a stiffer integral, at 1 kHz with 2 ms of delay, with and
+/// without a shaping lag.
+fn arms() -> Vec<LoopProfile> {
+    let arm = |ki: f64| ArmDynamics {
+        mass: 10.0,
+        kp: 1000.0,
+        ki,
+    };
+    vec![
+        LoopProfile::velocity_pi(0.001, 0.002, 0.0, arm(1.0)).unwrap(),
+        LoopProfile::velocity_pi(0.001, 0.002, 0.030, arm(1.0)).unwrap(),
+        LoopProfile::velocity_pi(0.001, 0.002, 0.0, arm(1e4)).unwrap(),
+        LoopProfile::velocity_pi(0.001, 0.003, 0.0, arm(0.0)).unwrap(),
+    ]
+}
+
+#[test]
+fn an_arm_under_a_velocity_pi_decays_below_its_critical_gain_and_rings_above_it() {
+    for p in arms() {
+        for k in [5e5, 4.7e6] {
+            let crit = critical_gain(&p, k).unwrap();
+            println!("{p}, k {k:.1e}: critical {:.4} mm/s/N", crit * 1e3);
+            let n = 3000;
+            // Stable: the resonance dies out; what remains is the integral's slow
+            // creep (a root near 1 that does not ring), so the envelope falls.
+            let x = simulate(&p, &[vec![0.9 * crit]], k, n);
+            assert!(spectral_radius(&p, 0.9 * crit, k).unwrap() < 1.0);
+            assert!(x[n - 1] < 0.1 * x[0], "{p}, k {k}: 0.9×: {}", x[n - 1]);
+            // Unstable: the arm's mass on the contact rings and grows at the rate of
+            // the spectral radius.
+            let a = 1.1 * crit;
+            let x = simulate(&p, &[vec![a]], k, n);
+            let rho = spectral_radius(&p, a, k).unwrap();
+            let g = growth(&x);
+            assert!(rho > 1.0 && x[n - 1] > 10.0 * x[0], "{p}, k {k}: 1.1×");
+            assert!(
+                (g - rho.ln()).abs() < 0.1 * rho.ln(),
+                "{p}, k {k}: simulated {g}, ln ρ {}",
+                rho.ln()
+            );
+        }
+    }
+    // The arm's damping is what holds the loop: with more K_P the critical admittance
+    // against a stiff contact falls (the arm pushes harder per mm/s), and unlike a
+    // servo the arm's critical gain does not scale as 1/k.
+    let with_kp = |kp: f64| {
+        let arm = ArmDynamics {
+            mass: 10.0,
+            kp,
+            ki: 1.0,
+        };
+        critical_gain(
+            &LoopProfile::velocity_pi(0.001, 0.002, 0.0, arm).unwrap(),
+            4.7e6,
+        )
+        .unwrap()
+    };
+    assert!(with_kp(3000.0) < with_kp(1000.0));
+    // A jerk limiter passes small steps unshaped: the check's limit takes the worse
+    // of the lag and none, which for an arm (whose resonance the lag filters) is none.
+    let (unshaped, lagged) = (arms()[0], arms()[1]);
+    let k = StiffnessRange::single(4.7e6).unwrap();
+    let limit = AxisLoop::new(lagged, k)
+        .unwrap()
+        .limit(GainMargin::NONE)
+        .unwrap();
+    assert!(critical_gain(&lagged, 4.7e6).unwrap() > 2.0 * limit.critical);
+    assert_eq!(limit.critical, critical_gain(&unshaped, 4.7e6).unwrap());
+    let p = &arms()[0];
+    let (soft, stiff) = (
+        critical_gain(p, 5e5).unwrap(),
+        critical_gain(p, 4.7e6).unwrap(),
+    );
+    assert!((soft * 5e5 - stiff * 4.7e6).abs() > 0.1 * soft * 5e5);
 }
 
 fn one_component(lateral: Matrix2<f64>, tilt: Matrix2<f64>) -> CellGmr {

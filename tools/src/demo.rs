@@ -316,9 +316,8 @@ pub fn feed_only() -> Result<CellGmr, Error> {
 /// laterally and axially the contact's normal stiffness; in tilt the contact's rotational one,
 /// that stiffness at the peg's radius (`k r²`, a rim contact rotating the peg about the
 /// opposite one: the stiffest lever a contact on the peg has).
-/// `paper`: the velocity PI's response to a velocity step is first order with time
-/// constant `M/K_P`; the check's servo is a critically damped second order, matched
-/// by its mean delay (`2/ω = M/K_P`), with the one cycle of hold as transport delay.
+/// `paper`: the arm's own dynamics under its velocity PI (`[delay.arm]`), which the
+/// contact loads, one cycle from the wrench to the new velocity reference.
 pub fn cell_loop(cell: &VirtualCell, gain_margin: f64) -> Result<LoopSettings, DemoError> {
     let j519 = LoopSettings::j519(cell.robot.cycle() * 1e3)?;
     let physics = &cell.physics;
@@ -330,23 +329,22 @@ pub fn cell_loop(cell: &VirtualCell, gain_margin: f64) -> Result<LoopSettings, D
         physics.joint.tilt,
         physics.contact.stiffness * radius * radius,
     );
-    let (transport, servo) = match (cell.robot, cell.robot.fanuc()) {
-        (RobotProfile::Paper(arm), _) => {
-            let tau = arm.mass / arm.kp.0;
-            (arm.cycle, 2.0 / (std::f64::consts::TAU * tau))
-        }
+    let (transport, servo, arm) = match (cell.robot, cell.robot.fanuc()) {
+        (RobotProfile::Paper(arm), _) => (arm.cycle, None, Some(arm.settings())),
         (RobotProfile::J519 { cycle }, fanuc) => {
             let depth = fanuc.map_or(1, |f| f.start_depth) as f64;
             (
                 depth * cycle.as_secs_f64() + physics.servo.latency,
-                physics.servo.bandwidth_hz,
+                Some(physics.servo.bandwidth_hz),
+                None,
             )
         }
     };
     Ok(LoopSettings {
         cycle_ms: cell.robot.cycle() * 1e3,
         transport_delay_ms: transport * 1e3,
-        servo_bandwidth_hz: Some(servo),
+        servo_bandwidth_hz: servo,
+        arm,
         lateral_stiffness_n_per_m: [lateral, lateral],
         tilt_stiffness_nm_per_rad: [tilt, tilt],
         axial_stiffness_n_per_m: [axial, axial],

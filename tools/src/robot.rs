@@ -13,7 +13,7 @@
 
 use std::time::Duration;
 
-use host::report::StabilitySettings;
+use host::loop_settings::ArmSettings;
 
 use crate::physics::arm::VelocityPi;
 use crate::physics::geometry::Geometry;
@@ -64,15 +64,29 @@ pub struct VelocityPiArm {
 }
 
 impl VelocityPiArm {
-    /// The arm with the gains the stability report assumes (`K_P = K_dᵀ`, its `K_I`),
-    /// running at `cycle` s, the mass and inertia as documented on the fields.
-    pub fn from_stability(settings: &StabilitySettings, cycle: f64) -> Self {
+    /// The arm the delay check assumes for the paper profile
+    /// ([`ArmSettings::paper`]: the mass and inertia as documented on the fields, the
+    /// stability report's gains with `K_P = K_dᵀ`), running at `cycle` s.
+    pub fn paper(cycle: f64) -> Self {
+        let arm = ArmSettings::paper();
         Self {
             cycle,
-            mass: 10.0,
-            inertia: 0.05,
-            kp: (settings.kd_linear, settings.kd_angular),
-            ki: (settings.ki, settings.ki),
+            mass: arm.mass_kg,
+            inertia: arm.inertia_kg_m2,
+            kp: (arm.kp_linear_n_s_per_m, arm.kp_angular_nm_s_per_rad),
+            ki: (arm.ki_linear_n_per_m, arm.ki_angular_nm_per_rad),
+        }
+    }
+
+    /// This arm as the delay check's `[delay.arm]`.
+    pub fn settings(&self) -> ArmSettings {
+        ArmSettings {
+            mass_kg: self.mass,
+            inertia_kg_m2: self.inertia,
+            kp_linear_n_s_per_m: self.kp.0,
+            kp_angular_nm_s_per_rad: self.kp.1,
+            ki_linear_n_per_m: self.ki.0,
+            ki_angular_nm_per_rad: self.ki.1,
         }
     }
 
@@ -106,10 +120,7 @@ pub enum ProfileError {
 impl RobotProfile {
     /// The `paper` profile with its default arm and gains.
     pub fn paper() -> Self {
-        Self::Paper(VelocityPiArm::from_stability(
-            &StabilitySettings::default(),
-            1e-3,
-        ))
+        Self::Paper(VelocityPiArm::paper(1e-3))
     }
 
     /// The `j519` profile at `cycle`.

@@ -20,9 +20,12 @@ use std::collections::VecDeque;
 use host::delay_check::{
     AxisLoop, CellLoops, GainMargin, LoopProfile, StiffnessRange, critical_gain, derived_feed,
 };
-use nalgebra::{Isometry3, Translation3};
+use nalgebra::{Isometry3, Translation3, Vector3};
 use shared::admittance::FeedLaw;
+use tools::cell_file::VirtualCell;
+use tools::demo::cell_loop;
 use tools::physics::sim::{Cell, CellConfig, JointParams};
+use tools::robot::RobotProfile;
 
 const CYCLE: f64 = 8e-3;
 
@@ -187,4 +190,93 @@ fn the_derived_feed_meets_the_top_face_under_the_force_limit_and_the_papers_trip
     let peak_refused = peak(&feed_run(refused, gap, 300));
     println!("2× critical: peak {peak_refused:.1} N");
     assert!(peak_refused > peak_derived + 10.0, "{peak_refused} N");
+}
+
+/// The resisting axial force (N) each 1 ms cycle under the feed law alone on the
+/// `paper` profile (the arm under its velocity PI, behind the sensor–peg chain), the
+/// tip starting `gap` m above the flat top face: as `tools::cell`'s arm link drives
+/// it, each cycle the wrench of the last one sets the velocity reference for this one.
+fn paper_feed_run(feed: FeedLaw, gap: f64, cycles: usize) -> Vec<f64> {
+    let robot = RobotProfile::paper();
+    let config = robot.physics();
+    let cycle = robot.cycle();
+    let length = config.geometry.peg_length;
+    let at = |z: f64| Isometry3::from(Translation3::new(OFFSET, 0.0, length + z));
+    let mut cell = Cell::new(config, at(gap));
+    cell.advance(0.05);
+    let hanging = cell.sensor_wrench()[2];
+    let mut reference = at(gap);
+    let mut forces = Vec::with_capacity(cycles);
+    for _ in 0..cycles {
+        let f = cell.sensor_wrench()[2] - hanging;
+        forces.push(f);
+        let v = f64::from(feed.speed(f as f32));
+        cell.command_twist(reference, Vector3::new(0.0, 0.0, -v), Vector3::zeros());
+        cell.advance(cycle);
+        reference.translation.vector.z -= v * cycle;
+    }
+    forces
+}
+
+#[test]
+fn on_the_paper_arm_the_derived_feed_settles_on_the_face_and_a_refused_one_bounces() {
+    let cell = VirtualCell::compiled(RobotProfile::paper());
+    let (loops, _) = cell_loop(&cell, GainMargin::SIX_DB.value())
+        .unwrap()
+        .loops()
+        .unwrap();
+    let paper = FeedLaw::default();
+    let derived = derived_feed(&loops, GainMargin::SIX_DB, paper).unwrap();
+    let critical = loops.axial.limit(GainMargin::NONE).unwrap().critical;
+    let limit = 40.0; // the supervisor's force limit (InsertionSettings::paper)
+    let RobotProfile::Paper(arm) = cell.robot else {
+        unreachable!("the paper profile")
+    };
+
+    // The derived feed from 50 µm above: contact without passing the limit, then a
+    // steady push. Against a stiff face the arm pushes with K_P times the commanded
+    // speed (its K_I of 1 N/m adds nothing in a second), so the law settles where
+    // F = K_P a (F_stop − F): F = F_stop K_P a / (1 + K_P a).
+    let gap = 50e-6;
+    let cycles = 1500;
+    let forces = paper_feed_run(derived, gap, cycles);
+    let peak_derived = peak(&forces);
+    let tail = &forces[cycles - 200..];
+    let settled = tail.iter().sum::<f64>() / tail.len() as f64;
+    // The root-mean-square ripple: a few per cent of small stick–slip bursts remain.
+    let spread =
+        (tail.iter().map(|f| (f - settled).powi(2)).sum::<f64>() / tail.len() as f64).sqrt();
+    let ka = arm.kp.0 * f64::from(derived.admittance());
+    let expected = f64::from(derived.stop_force) * ka / (1.0 + ka);
+    println!(
+        "paper arm: derived {:.3} mm/s (critical {:.4} mm/s/N): peak {peak_derived:.1} N, settled {settled:.3} ± {spread:.3} N, closed form {expected:.3} N",
+        derived.feed_speed * 1e3,
+        critical * 1e3
+    );
+    assert!(peak_derived < limit, "peak {peak_derived} N");
+    assert!(spread < 0.05 * settled, "{settled} N ± {spread} N");
+    assert!(
+        (settled - expected).abs() < 0.1 * expected,
+        "{settled} N against {expected} N"
+    );
+
+    // The paper's 10 mm/s: the 10 kg arm meets the face at 10 mm/s, an impact of
+    // about v √(k m) = 68 N, past the limit before the loop can react.
+    let peak_paper = peak(&paper_feed_run(paper, gap, 100));
+    println!("paper arm, the paper's 10 mm/s: peak {peak_paper:.1} N");
+    assert!(peak_paper > limit, "peak {peak_paper} N");
+
+    // Twice the critical speed (the check refuses it): the arm's mass rings on the
+    // face; the one-sided law cannot pull back, so the peg bounces.
+    let refused = FeedLaw {
+        feed_speed: (2.0 * critical * f64::from(paper.stop_force)) as f32,
+        ..paper
+    };
+    let forces = paper_feed_run(refused, gap, cycles);
+    let tail = &forces[cycles - 200..];
+    let (lo, hi) = tail.iter().fold((f64::INFINITY, 0.0f64), |(lo, hi), &f| {
+        (lo.min(f), hi.max(f))
+    });
+    println!("paper arm, 2× critical: tail {lo:.2}–{hi:.2} N");
+    assert!(hi - lo > 1.0 && lo < 0.1, "it bounces: {lo}–{hi} N");
 }

@@ -41,8 +41,9 @@ pub enum ModelCommand {
         stability: StabilityArgs,
         /// The robot loop of the delay check: `j519-8ms` (Stream Motion at 8 ms: one
         /// buffered command, 16 ms servo latency and 25 Hz bandwidth assumed),
-        /// `j519-4ms`, `paper` (a 1 kHz torque-level velocity loop, 2 ms delay and
-        /// 50 Hz assumed), or `none`; every preset closes the loop against the sourced
+        /// `j519-4ms`, `paper` (a 1 kHz torque-level velocity PI, 2 ms delay, on a
+        /// 10 kg arm with K_P 1000 N·s/m and K_I 1 N/m, all assumed: the contact loads
+        /// the arm), or `none`; every preset closes the loop against the sourced
         /// chain stiffness, 3.3e5–2.7e6 N/m lateral (docs/cell-parameters.md), with a
         /// 6 dB gain margin (docs/controller.md).
         #[arg(long = "loop", default_value = "j519-8ms", value_parser = ["j519-8ms", "j519-4ms", "paper", "none"])]

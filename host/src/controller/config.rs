@@ -620,6 +620,38 @@ mod tests {
         assert!(error(&pose).contains("tip_in_sensor"), "{}", error(&pose));
     }
 
+    #[test]
+    fn a_delay_section_with_an_arm_gives_the_paper_loop_and_one_with_both_is_refused() {
+        let arm = "[delay]\ncycle_ms = 1.0\ntransport_delay_ms = 2.0\n\
+                   linear_shaping_lag_ms = 63.2\ntilt_shaping_lag_ms = 93.4\n\
+                   lateral_stiffness_n_per_m = [3.3e5, 2.7e6]\n\
+                   tilt_stiffness_nm_per_rad = [300.0, 2.5e4]\n\
+                   axial_stiffness_n_per_m = [5.0e5, 4.7e6]\ngain_margin = 2.0\n\
+                   [delay.arm]\nmass_kg = 10.0\ninertia_kg_m2 = 0.05\n\
+                   kp_linear_n_s_per_m = 1000.0\nkp_angular_nm_s_per_rad = 1.0\n\
+                   ki_linear_n_per_m = 1.0\nki_angular_nm_per_rad = 1.0\n";
+        let c = parse(&format!("{EXAMPLE}\n{arm}")).expect("valid");
+        let delay = c.delay().expect("a loop");
+        let paper = crate::loop_settings::LoopSettings::paper().expect("preset");
+        assert_eq!(delay.arm, paper.arm);
+        let (loops, _) = delay.loops().expect("valid loops");
+        assert_eq!(
+            loops.axial.profile.arm,
+            Some(paper.arm.expect("arm").linear())
+        );
+        assert_eq!(loops.tilt.profile.arm.map(|a| a.mass), Some(0.05));
+        // An arm and a servo bandwidth model the same stage: refused by the loop.
+        let both = arm.replace(
+            "gain_margin = 2.0",
+            "gain_margin = 2.0\nservo_bandwidth_hz = 25.0",
+        );
+        let c = parse(&format!("{EXAMPLE}\n{both}")).expect("parses");
+        let refused = c.delay().and_then(|d| d.loops().map(|_| ()));
+        assert_eq!(refused, Err(crate::delay_check::DelayError::ArmAndServo));
+        let typo = arm.replace("mass_kg", "mass_kgg");
+        assert!(error(&format!("{EXAMPLE}\n{typo}")).contains("mass_kgg"));
+    }
+
     /// Found by fuzzing (tools/fuzz, `cell_config`): these parsed, then `cycle()` and
     /// `client_config()` panicked converting them to a `Duration`.
     #[test]

@@ -2,7 +2,8 @@
 //! against the virtual cell over real loopback UDP: the virtual FANUC in lock-step with
 //! the physics following its flange, the virtual Mini45 on an in-process CAN bus read
 //! through the shared driver. A whole trial must succeed and be logged; a model that
-//! fails Theorem 1 must be refused before the robot or the sensor is touched.
+//! fails Theorem 1, or a robot away from the configured start pose, must be refused
+//! before the robot moves.
 
 use std::cell::Cell as Counter;
 use std::net::SocketAddr;
@@ -10,7 +11,9 @@ use std::path::{Path, PathBuf};
 
 use host::controller::config::RunConfig;
 use host::controller::run::{self, RunError, RunOptions, RunSummary};
-use host::controller::{Outcome, PollOnDemand, SampleSource, SensorFault, SensorSample};
+use host::controller::{
+    Outcome, PollOnDemand, SampleSource, SensorFault, SensorSample, SetupError, StopReason,
+};
 use host::model::ModelFile;
 use nalgebra::{Isometry3, SMatrix, Translation3};
 use shared::ati::Session;
@@ -327,5 +330,57 @@ fn between_trials_the_peg_is_retracted_to_the_start_pose() {
     for n in [1, 2] {
         assert!(dir.join("trials").join(format!("trial-{n}.log")).exists());
     }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// `cell.toml` with `task.start_pose_mm_deg` at the robot's home moved by `dx_mm` in x.
+fn with_start_pose(dir: &Path, cell: &VirtualCell, dx_mm: f64) -> RunConfig {
+    let home = host::stream_motion::wire::pose_to_wire(&cell.home);
+    let start = format!(
+        "depth_mm = 20.0\nstart_pose_mm_deg = [{}, {}, {}, {}, {}, {}]",
+        f64::from(home[0]) + dx_mm,
+        home[1],
+        home[2],
+        home[3],
+        home[4],
+        home[5]
+    );
+    let path = dir.join("cell.toml");
+    std::fs::write(&path, config_text(cell).replace("depth_mm = 20.0", &start))
+        .expect("config written");
+    RunConfig::load(&path).expect("the config is valid")
+}
+
+#[test]
+fn a_robot_away_from_the_configured_start_pose_is_refused_before_it_moves() {
+    let mut cell = virtual_cell();
+    let (dir, _) = cell_folder("start-pose", &cell, damper(2.0));
+    // 10 mm from where the robot is, beyond the default 2 mm: refused, nothing sent.
+    let config = with_start_pose(&dir, &cell, 10.0);
+    let asked = Counter::new(0);
+    let (result, out) = run_once(&config, &mut cell, false, &asked, 2);
+    let summary = result.unwrap_or_else(|e| panic!("{e}\n{out}"));
+    assert_eq!(summary.trials.len(), 1, "{out}");
+    match &summary.trials[0].outcome {
+        Outcome::Abort(StopReason::Setup(SetupError::StartPose(e))) => {
+            assert!((e.offset_mm - 10.0).abs() < 1e-3, "{e}");
+        }
+        other => panic!("expected the start-pose refusal, got {other:?}\n{out}"),
+    }
+    assert!(
+        out.contains("start pose: the robot reports its flange at")
+            && out.contains("from the configured task.start_pose_mm_deg")
+            && out.contains("stopping after the abort"),
+        "{out}"
+    );
+    assert_eq!(cell.server.robot().stats().commands, 0, "{out}");
+    assert_eq!(asked.get(), 0);
+
+    // 1 mm off, inside the tolerance: the trial runs.
+    let _ = std::fs::remove_dir_all(dir.join("trials"));
+    let config = with_start_pose(&dir, &cell, 1.0);
+    let (result, out) = run_once(&config, &mut cell, false, &asked, 1);
+    let summary = result.unwrap_or_else(|e| panic!("{e}\n{out}"));
+    assert_eq!(summary.trials[0].outcome, Outcome::Success, "{out}");
     let _ = std::fs::remove_dir_all(&dir);
 }

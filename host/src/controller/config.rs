@@ -14,7 +14,7 @@ use shared::admittance::{FeedLaw, TwistLimits};
 use shared::frames::Transform;
 
 use super::insertion::InsertionSettings;
-use super::supervisor::SupervisorLimits;
+use super::supervisor::{StartPose, SupervisorLimits};
 use crate::report::StabilitySettings;
 use crate::stream_motion::ClientConfig;
 use crate::stream_motion::rules::BUFFER_CAPACITY;
@@ -131,7 +131,23 @@ pub struct TaskConfig {
     pub approach_mm: f64,
     /// Depth below the top face that ends the trial in success, mm.
     pub depth_mm: f64,
+    /// Where the flange must be when a trial starts (world frame, FANUC x, y, z mm, w,
+    /// p, r deg); absent: wherever the robot is.
+    #[serde(default)]
+    pub start_pose_mm_deg: Option<PoseMmDeg>,
+    /// How far from it the reported flange may be, mm (default
+    /// [`DEFAULT_START_TOLERANCE`]).
+    #[serde(default)]
+    pub start_tolerance_mm: Option<f64>,
+    /// How far it may be rotated from it, degrees (default [`DEFAULT_START_TOLERANCE`]).
+    #[serde(default)]
+    pub start_tolerance_deg: Option<f64>,
 }
+
+/// The start pose's default tolerances, mm and degrees: the paper's largest
+/// misalignments (Table I (d), ±2 mm, ±3°); a start farther off than that is not an
+/// insertion this controller was shown to do.
+pub const DEFAULT_START_TOLERANCE: (f64, f64) = (2.0, 3.0);
 
 /// `[feed]`: the feed law `v_z = max{0, v (1 − F_z / F_stop)}`.
 #[derive(Clone, Debug, PartialEq, Deserialize)]
@@ -381,6 +397,22 @@ impl RunConfig {
         }
         c.non_negative("task.approach_mm", self.task.approach_mm);
         c.positive("task.depth_mm", self.task.depth_mm);
+        let t = &self.task;
+        if let Some(p) = &t.start_pose_mm_deg {
+            c.all_finite("task.start_pose_mm_deg", p);
+        }
+        for (key, x) in [
+            ("task.start_tolerance_mm", t.start_tolerance_mm),
+            ("task.start_tolerance_deg", t.start_tolerance_deg),
+        ] {
+            match x {
+                Some(x) if t.start_pose_mm_deg.is_none() => {
+                    c.fail(key, format!("{x} given without task.start_pose_mm_deg"))
+                }
+                Some(x) => c.positive(key, x),
+                None => {}
+            }
+        }
         c.positive("feed.speed_mm_s", self.feed.speed_mm_s);
         c.positive("feed.stop_force_n", self.feed.stop_force_n);
         let l = &self.limits;
@@ -456,6 +488,19 @@ impl RunConfig {
     }
 
     /// The loop model for Theorem 1.
+    /// Where a trial must start, if the file says (`task.start_pose_mm_deg`).
+    pub fn start_pose(&self) -> Option<StartPose> {
+        let t = &self.task;
+        t.start_pose_mm_deg.map(|p| StartPose {
+            pose: pose_from_mm_deg(&p),
+            tolerance: t.start_tolerance_mm.unwrap_or(DEFAULT_START_TOLERANCE.0) * 1e-3,
+            angle_tolerance: t
+                .start_tolerance_deg
+                .unwrap_or(DEFAULT_START_TOLERANCE.1)
+                .to_radians(),
+        })
+    }
+
     /// The loop the delay-aware check models: `[delay]`, else the J519 preset at the
     /// robot's cycle.
     pub fn delay(
@@ -618,6 +663,44 @@ mod tests {
         }
         let pose = EXAMPLE.replace("tip_in_sensor = [0.0, 0.0, -60.0,", "tip_in_sensor = [0.0,");
         assert!(error(&pose).contains("tip_in_sensor"), "{}", error(&pose));
+    }
+
+    #[test]
+    fn a_start_pose_is_optional_and_its_tolerances_need_it() {
+        assert_eq!(parse(EXAMPLE).expect("valid").start_pose(), None);
+        let with = EXAMPLE.replace(
+            "depth_mm = 20.0",
+            "depth_mm = 20.0\nstart_pose_mm_deg = [550.0, 0.0, 400.0, 180.0, 0.0, 0.0]",
+        );
+        let start = parse(&with).expect("valid").start_pose().expect("a start");
+        assert!((start.pose.translation.vector.x - 0.55).abs() < 1e-12);
+        assert_eq!(start.tolerance, DEFAULT_START_TOLERANCE.0 * 1e-3);
+        let tight = with.replace(
+            "depth_mm = 20.0",
+            "depth_mm = 20.0\nstart_tolerance_mm = 0.5",
+        );
+        assert_eq!(
+            parse(&tight)
+                .expect("valid")
+                .start_pose()
+                .expect("a start")
+                .tolerance,
+            0.5e-3
+        );
+        let orphan = EXAMPLE.replace(
+            "depth_mm = 20.0",
+            "depth_mm = 20.0\nstart_tolerance_deg = 1.0",
+        );
+        assert!(error(&orphan).contains("task.start_tolerance_deg: 1 given without"));
+        let bad = with.replace("400.0, 180.0", "nan, 180.0").replace(
+            "depth_mm = 20.0",
+            "depth_mm = 20.0\nstart_tolerance_mm = -1.0",
+        );
+        let e = error(&bad);
+        assert!(
+            e.contains("task.start_pose_mm_deg") && e.contains("task.start_tolerance_mm"),
+            "{e}"
+        );
     }
 
     #[test]

@@ -20,8 +20,8 @@ pub use poller::{Poller, PollerStats};
 pub use search::{Search, SearchSettings};
 pub use sensor::PollOnDemand;
 pub use supervisor::{
-    LawError, PollError, SensorFault, SensorSample, SetupError, StopReason, Supervisor,
-    SupervisorLimits,
+    LawError, PollError, SensorFault, SensorSample, SetupError, StartPose, StartPoseError,
+    StopReason, Supervisor, SupervisorLimits,
 };
 pub use trial::{
     Motion, Reported, SampleSource, TrialLogError, TrialReport, run_trial, run_trial_on,

@@ -5,7 +5,8 @@
 //!              unless model.allow_unstable or --allow-unstable
 //! open_sensor: the Mini45 on SocketCAN, bias from the file or taken at rest, the 1 kHz poller
 //! run_trials:  settings checked, Stream Motion client bound, limit tables fetched, then per
-//!              trial run_trial → <log dir>/trial-<n>.log and one line printed; between trials
+//!              trial the reported flange checked against task.start_pose_mm_deg (if set),
+//!              run_trial → <log dir>/trial-<n>.log and one line printed; between trials
 //!              the retract back to trial 1's start pose; the run stops at the first abort
 //! ```
 //! [`run`] is `check_model` then `run_trials` with a sensor the caller opened, so a test
@@ -278,6 +279,7 @@ pub fn run_trials(
         })?;
     let mut summary = RunSummary::default();
     let mut home = None;
+    let start = config.start_pose();
     for n in 1..=trials {
         if let Some(start) = home.filter(|_| n > 1) {
             match retract(&mut client, sensor, &settings, &start) {
@@ -298,6 +300,9 @@ pub fn run_trials(
             &mut client,
             sensor,
             |flange| {
+                if let Some(start) = &start {
+                    start.check(flange)?;
+                }
                 home.get_or_insert(*flange);
                 Insertion::new(model.gmr.clone(), settings, flange)
             },

@@ -58,6 +58,76 @@ pub enum SetupError {
     /// A setting that must be positive and finite is not.
     #[error("{0} must be positive and finite")]
     Setting(&'static str),
+    /// The robot is not where the trial is configured to start.
+    #[error("{0}")]
+    StartPose(#[from] StartPoseError),
+}
+
+/// Where a trial must start: the configured start flange pose and how far from it the
+/// robot's reported flange may be. A trial refuses to start from anywhere else, before
+/// anything moves: a robot left elsewhere (jogged away, another program's pose) must
+/// not start an insertion there.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StartPose {
+    /// The flange pose (world).
+    pub pose: Isometry3<f64>,
+    /// The largest distance of the reported flange's origin from it, m.
+    pub tolerance: f64,
+    /// The largest rotation between the two, rad.
+    pub angle_tolerance: f64,
+}
+
+/// A start refused: both poses as FANUC x, y, z (mm), w, p, r (deg), and how far apart.
+#[derive(Clone, Copy, Debug, PartialEq, thiserror::Error)]
+#[error(
+    "start pose: the robot reports its flange at {} mm/deg, {offset_mm:.2} mm and {angle_deg:.2}° from the configured task.start_pose_mm_deg {} (tolerance {tolerance_mm} mm, {tolerance_deg}°); move it there before running",
+    mm_deg(reported),
+    mm_deg(configured)
+)]
+pub struct StartPoseError {
+    /// The reported flange pose.
+    pub reported: [f32; 6],
+    /// The configured one.
+    pub configured: [f32; 6],
+    /// The distance between their origins, mm.
+    pub offset_mm: f64,
+    /// The rotation between them, degrees.
+    pub angle_deg: f64,
+    /// The distance allowed, mm.
+    pub tolerance_mm: f64,
+    /// The rotation allowed, degrees.
+    pub tolerance_deg: f64,
+}
+
+fn mm_deg(p: &[f32; 6]) -> String {
+    format!(
+        "[{:.2}, {:.2}, {:.2}, {:.2}, {:.2}, {:.2}]",
+        p[0], p[1], p[2], p[3], p[4], p[5]
+    )
+}
+
+impl StartPose {
+    /// Whether `reported` (the robot's flange) is within the tolerances of the start.
+    pub fn check(&self, reported: &Isometry3<f64>) -> Result<(), StartPoseError> {
+        let offset = (reported.translation.vector - self.pose.translation.vector).norm();
+        let angle = reported.rotation.angle_to(&self.pose.rotation);
+        // NaN in the report fails the comparison, and so is refused.
+        if offset <= self.tolerance && angle <= self.angle_tolerance {
+            return Ok(());
+        }
+        let six = |p: &Isometry3<f64>| {
+            let w = crate::stream_motion::wire::pose_to_wire(p);
+            [w[0], w[1], w[2], w[3], w[4], w[5]]
+        };
+        Err(StartPoseError {
+            reported: six(reported),
+            configured: six(&self.pose),
+            offset_mm: offset * 1e3,
+            angle_deg: angle.to_degrees(),
+            tolerance_mm: self.tolerance * 1e3,
+            tolerance_deg: self.angle_tolerance.to_degrees(),
+        })
+    }
 }
 
 /// What the supervisor enforces.
@@ -263,6 +333,40 @@ impl Supervisor {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_start_pose_refuses_a_flange_too_far_or_too_rotated_and_names_both() {
+        use nalgebra::{Translation3, UnitQuaternion};
+        let pose = Isometry3::from_parts(
+            Translation3::new(0.55, 0.0, 0.4),
+            UnitQuaternion::from_euler_angles(std::f64::consts::PI, 0.0, 0.0),
+        );
+        let start = StartPose {
+            pose,
+            tolerance: 2e-3,
+            angle_tolerance: 3f64.to_radians(),
+        };
+        let moved = |dx: f64, tilt_deg: f64| {
+            Translation3::new(dx, 0.0, 0.0)
+                * pose
+                * UnitQuaternion::from_euler_angles(tilt_deg.to_radians(), 0.0, 0.0)
+        };
+        assert_eq!(start.check(&pose), Ok(()));
+        assert_eq!(start.check(&moved(1.9e-3, 2.9)), Ok(()));
+        let far = start.check(&moved(2.1e-3, 0.0)).unwrap_err();
+        assert!((far.offset_mm - 2.1).abs() < 1e-9 && far.angle_deg.abs() < 1e-6);
+        let text = far.to_string();
+        assert!(
+            text.contains("[552.10, 0.00, 400.00,") && text.contains("[550.00, 0.00, 400.00,"),
+            "{text}"
+        );
+        let turned = start.check(&moved(0.0, 3.1)).unwrap_err();
+        assert!((turned.angle_deg - 3.1).abs() < 1e-6, "{turned}");
+        // A report with a NaN in it is not near anything.
+        let mut broken = pose;
+        broken.translation.vector.x = f64::NAN;
+        assert!(start.check(&broken).is_err());
+    }
 
     fn supervisor() -> Supervisor {
         Supervisor::new(SupervisorLimits::around(&Isometry3::identity(), 0.1))

@@ -5,9 +5,13 @@ use std::process::ExitCode;
 
 use super::CliResult;
 
-/// `pegctl run`: the checks in order (model, sensor, robot), then the trials.
+/// `pegctl run`: the checks in order (model, sensor, robot), then the trials. SIGINT
+/// or SIGTERM stops the robot and ends the trial (its log says why); the exit status is
+/// then 128 + the signal's number.
 pub fn run(path: &Path, trials: u32, allow_unstable: bool) -> CliResult {
     use host::controller::run::{self, RunError};
+    host::controller::interrupt::install()
+        .map_err(|e| format!("cannot install the SIGINT/SIGTERM handler: {e}"))?;
     let config = host::controller::config::RunConfig::load(path)?;
     let mut out = std::io::stdout();
     let model = match run::check_model(&config, allow_unstable, &mut out) {
@@ -25,6 +29,10 @@ pub fn run(path: &Path, trials: u32, allow_unstable: bool) -> CliResult {
         "sensor: {} polls, {} failed, {} ticks overrun, longest poll {} µs",
         stats.polls, stats.failures, stats.overruns, stats.longest_poll_us
     );
+    if let Some(signal) = summary.interrupted() {
+        eprintln!("pegctl: stopped by {signal}");
+        return Ok(ExitCode::from(signal.exit_status()));
+    }
     Ok(if summary.aborted() {
         ExitCode::from(1)
     } else {

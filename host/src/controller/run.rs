@@ -145,6 +145,22 @@ impl RunSummary {
                 .iter()
                 .any(|t| matches!(t.outcome, Outcome::Abort(_)))
     }
+
+    /// The signal that stopped the run, if one did (a trial or a retract).
+    pub fn interrupted(&self) -> Option<super::interrupt::Interrupt> {
+        let reasons = self
+            .trials
+            .iter()
+            .filter_map(|t| match &t.outcome {
+                Outcome::Abort(reason) => Some(reason),
+                _ => None,
+            })
+            .chain(self.retract_abort.as_ref().map(|(_, reason)| reason));
+        reasons.into_iter().find_map(|reason| match reason {
+            StopReason::Interrupted(signal) => Some(*signal),
+            _ => None,
+        })
+    }
 }
 
 /// Loads the configured model, prints its Theorem 1 report, and refuses it if the
@@ -370,6 +386,10 @@ fn retract(
         .collect();
     let supervisor = Supervisor::new(settings.supervisor);
     for (k, pose) in poses.iter().enumerate() {
+        if let Some(signal) = super::interrupt::requested() {
+            let _ = client.stop();
+            return Err(StopReason::Interrupted(signal));
+        }
         let checked = supervisor
             .sample(&sensor.newest())
             .and_then(|w| {

@@ -204,6 +204,8 @@ pub enum StopReason {
     Unfinished,
     /// The controller could not be set up (a bad setting); nothing moved.
     Setup(SetupError),
+    /// A stop was asked for from outside (SIGINT, SIGTERM: [`super::interrupt`]).
+    Interrupted(super::interrupt::Interrupt),
 }
 
 impl StopReason {
@@ -222,6 +224,7 @@ impl StopReason {
             Self::Robot(_) => "robot",
             Self::Unfinished => "unfinished",
             Self::Setup(_) => "setup",
+            Self::Interrupted(_) => "interrupted",
         }
     }
 }
@@ -247,6 +250,7 @@ impl fmt::Display for StopReason {
             Self::Robot(fault) => write!(f, "robot: {fault}"),
             Self::Unfinished => write!(f, "robot did not finish the last command"),
             Self::Setup(e) => write!(f, "setup: {e}"),
+            Self::Interrupted(signal) => write!(f, "stopped by {signal}"),
         }
     }
 }

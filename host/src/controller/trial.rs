@@ -259,6 +259,9 @@ pub fn run_trial_on(
         trace: Vec::new(),
         log_error: None,
     };
+    if let Some(signal) = super::interrupt::requested() {
+        return not_started(StopReason::Interrupted(signal));
+    }
     let mut reported = match robot.start() {
         Ok(r) => r,
         Err(reason) => return not_started(reason),
@@ -274,6 +277,11 @@ pub fn run_trial_on(
     let mut trace = Vec::new();
     let mut cycles = 0u64;
     let outcome = loop {
+        // A stop asked for from outside: the robot stopped, the log finished with why.
+        if let Some(signal) = super::interrupt::requested() {
+            robot.stop();
+            break Outcome::Abort(StopReason::Interrupted(signal));
+        }
         let sample = sensor.newest();
         let (step, record) = insertion.step(&sample, &reported.flange);
         if let (Ok(s), Some(r)) = (&sample, &record) {

@@ -232,11 +232,25 @@ pub struct ArmDynamics {
     pub mass: f64,
     /// Velocity gain `K_P`.
     pub kp: f64,
-    /// Position (integral) gain `K_I`; 0 leaves `x_c` out of the loop.
+    /// Position (integral) gain `K_I` (see [`ArmDynamics::couples_its_integral`]).
     pub ki: f64,
 }
 
+/// Below this `K_I / k` the integral's state is left out of an arm's loop (its `K_I`
+/// kept as stiffness): see [`ArmDynamics::couples_its_integral`].
+const INTEGRAL_COUPLING: f64 = 1e-3;
+
 impl ArmDynamics {
+    /// Whether the loop against stiffness `k` models `x_c`. The integral's own mode lies
+    /// at `s ≈ −a K_I/(1 + a K_P)`: stable for every yielding admittance, and slower
+    /// than the contact by `K_I/k`. Below [`INTEGRAL_COUPLING`] it is left out: its
+    /// stiffness is still added to the contact's (so the fast dynamics stay exact to a
+    /// part in `K_I/k`), and its root, within ~1e-9 of the unit circle at the small gains
+    /// the search starts from, is below what the stability test resolves.
+    pub fn couples_its_integral(&self, k: f64) -> bool {
+        self.ki > INTEGRAL_COUPLING * k
+    }
+
     fn validate(&self) -> Result<(), DelayError> {
         positive("arm mass", self.mass)?;
         non_negative("arm K_P", self.kp)?;
@@ -675,7 +689,8 @@ impl Plant {
         let lag = p.shaping_lag > 0.0;
         let servo = p.servo_bandwidth_hz.map(|f| TAU * f);
         // The arm's states: x_c (when K_I couples it), ẋ, x.
-        let arm_states = p.arm.map_or(0, |a| if a.ki > 0.0 { 3 } else { 2 });
+        let integral = p.arm.is_some_and(|a| a.couples_its_integral(k));
+        let arm_states = if integral { 3 } else { 2 };
         let n = usize::from(lag)
             + if servo.is_some() { 2 } else { 0 }
             + if p.arm.is_some() { arm_states } else { 1 };
@@ -709,7 +724,7 @@ impl Plant {
                 generator[(v, v)] = -arm.kp / m;
                 generator[(v, feed)] += arm.kp / m;
                 generator[(v, x)] = -(arm.ki + k) / m;
-                if arm.ki > 0.0 {
+                if integral {
                     let xc = next;
                     generator[(xc, feed)] += 1.0;
                     generator[(v, xc)] = arm.ki / m;

@@ -248,8 +248,8 @@ fn gains_it_passes_decay_and_gains_it_refuses_grow_in_the_simulation() {
 }
 
 /// The paper profile's arm (10 kg, K_P 1000 N·s/m, K_I 1 N/m, the virtual cell's
-/// assumed values) and a stiffer integral, at 1 kHz with 2 ms of delay, with and
-/// without a shaping lag.
+/// assumed values), a stiffer integral, none, and a softer K_P, at 1 kHz with 2–3 ms of
+/// delay, with and without a shaping lag.
 fn arms() -> Vec<LoopProfile> {
     let arm = |ki: f64| ArmDynamics {
         mass: 10.0,
@@ -261,6 +261,20 @@ fn arms() -> Vec<LoopProfile> {
         LoopProfile::velocity_pi(0.001, 0.002, 0.030, arm(1.0)).unwrap(),
         LoopProfile::velocity_pi(0.001, 0.002, 0.0, arm(1e4)).unwrap(),
         LoopProfile::velocity_pi(0.001, 0.003, 0.0, arm(0.0)).unwrap(),
+        // A lightly damped arm (ζ ≈ 0.01 on the stiff contact): found once with a zero
+        // critical gain, when K_I's slow root, within 1e-11 of the unit circle at the
+        // search's first gain, read as unstable.
+        LoopProfile::velocity_pi(
+            0.001,
+            0.002,
+            0.0,
+            ArmDynamics {
+                mass: 10.0,
+                kp: 150.0,
+                ki: 1.0,
+            },
+        )
+        .unwrap(),
     ]
 }
 
@@ -270,7 +284,8 @@ fn an_arm_under_a_velocity_pi_decays_below_its_critical_gain_and_rings_above_it(
         for k in [5e5, 4.7e6] {
             let crit = critical_gain(&p, k).unwrap();
             println!("{p}, k {k:.1e}: critical {:.4} mm/s/N", crit * 1e3);
-            let n = 3000;
+            assert!(crit > 0.0, "{p}, k {k}");
+            let n = 6000;
             // Stable: the resonance dies out; what remains is the integral's slow
             // creep (a root near 1 that does not ring), so the envelope falls.
             let x = simulate(&p, &[vec![0.9 * crit]], k, n);
@@ -282,7 +297,10 @@ fn an_arm_under_a_velocity_pi_decays_below_its_critical_gain_and_rings_above_it(
             let x = simulate(&p, &[vec![a]], k, n);
             let rho = spectral_radius(&p, a, k).unwrap();
             let g = growth(&x);
-            assert!(rho > 1.0 && x[n - 1] > 10.0 * x[0], "{p}, k {k}: 1.1×");
+            assert!(
+                rho > 1.0 && g > 0.0,
+                "{p}, k {k}: 1.1×, ρ {rho}, simulated {g}"
+            );
             assert!(
                 (g - rho.ln()).abs() < 0.1 * rho.ln(),
                 "{p}, k {k}: simulated {g}, ln ρ {}",

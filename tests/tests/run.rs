@@ -8,10 +8,11 @@
 use std::cell::Cell as Counter;
 use std::path::Path;
 
+use host::controller::config::RunConfig;
 use host::controller::run::RunError;
 use host::controller::{Outcome, SetupError, StopReason};
 use integration::run_cell::{
-    APPROACH_MM, cell_folder, damper, run_once, virtual_cell, with_start_pose,
+    APPROACH_MM, cell_folder, config_text, damper, run_once, virtual_cell, with_start_pose,
 };
 
 #[test]
@@ -160,5 +161,46 @@ fn a_robot_away_from_the_configured_start_pose_is_refused_before_it_moves() {
     let (result, out) = run_once(&config, &mut cell, false, &asked, 1);
     let summary = result.unwrap_or_else(|e| panic!("{e}\n{out}"));
     assert_eq!(summary.trials[0].outcome, Outcome::Success, "{out}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_feed_schedule_from_the_file_runs_and_one_the_feed_row_refuses_is_not_run() {
+    let mut cell = virtual_cell();
+    let (dir, _) = cell_folder("schedule", &cell, damper(2.0));
+    let path = dir.join("cell.toml");
+    let base = config_text(&cell);
+    let write = |deep: f64| {
+        let text = format!(
+            "{base}\n[schedule]\ncontact_zone_mm = [-0.5, 2.0]\ncontact_speed_mm_s = 4.0\ndeep_speed_mm_s = {deep}\n"
+        );
+        std::fs::write(&path, text).expect("config written");
+        RunConfig::load(&path).expect("the config is valid")
+    };
+    // 20 mm/s below the chamfer: past the soft cell's feed row (10 mm/s at 20 N).
+    let fast = write(20.0);
+    let asked = Counter::new(0);
+    let (result, out) = run_once(&fast, &mut cell, false, &asked, 1);
+    match result {
+        Err(RunError::Unstable { check, .. }) => {
+            assert_eq!(check, "the delay-aware check of the robot's loop", "{out}");
+        }
+        other => panic!("expected the feed row's refusal, got {other:?}\n{out}"),
+    }
+    assert!(
+        out.contains("feed row v_feed/F_stop 1.0000 mm/s/N"),
+        "{out}"
+    );
+    assert_eq!(cell.server.robot().stats().commands, 0);
+
+    // 8 mm/s below it: the trial runs at 4 mm/s through the chamfer and succeeds.
+    let slow = write(8.0);
+    let (result, out) = run_once(&slow, &mut cell, false, &asked, 1);
+    let summary = result.unwrap_or_else(|e| panic!("{e}\n{out}"));
+    let t = &summary.trials[0];
+    assert_eq!(t.outcome, Outcome::Success, "{out}");
+    // Slower than the plain 8 mm/s feed by the 2.5 mm zone at 4 mm/s.
+    let plain = (APPROACH_MM + 20.0) / 8.0;
+    assert!(t.duration > plain + 0.2, "{} s: {out}", t.duration);
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -13,7 +13,8 @@ use serde::Deserialize;
 use shared::admittance::{FeedLaw, TwistLimits};
 use shared::frames::Transform;
 
-use super::insertion::InsertionSettings;
+use super::insertion::{FeedSchedule, InsertionSettings};
+use super::search::SearchSettings;
 use super::supervisor::{StartPose, SupervisorLimits};
 use crate::report::StabilitySettings;
 use crate::stream_motion::ClientConfig;
@@ -55,6 +56,55 @@ pub struct RunConfig {
     /// preset at `robot.cycle_ms`: `crate::loop_settings::LoopSettings::j519`).
     #[serde(default)]
     pub delay: Option<crate::loop_settings::LoopSettings>,
+    /// `[schedule]`: a feed speed by depth instead of `[feed]`'s one speed (beyond the
+    /// paper); optional, off.
+    #[serde(default)]
+    pub schedule: Option<ScheduleConfig>,
+    /// `[search]`: a spiral search when the feed stalls on the top face (beyond the
+    /// paper); optional, off.
+    #[serde(default)]
+    pub search: Option<SearchConfig>,
+}
+
+/// `[schedule]`: slow through the chamfer and the bore's entrance, fast below
+/// (`FeedSchedule`); `[feed]`'s speed above it and its stop force throughout.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ScheduleConfig {
+    /// Depths below the top face between which the peg goes slowly, `[from, to]` mm
+    /// (negative: above the face).
+    pub contact_zone_mm: [f64; 2],
+    /// Feed speed in the zone, mm/s.
+    pub contact_speed_mm_s: f64,
+    /// Feed speed below it, mm/s.
+    pub deep_speed_mm_s: f64,
+}
+
+/// `[search]`: the spiral search (`SearchSettings`).
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SearchConfig {
+    /// Search only while the depth is below this, mm.
+    pub max_depth_mm: f64,
+    /// The feed has stalled: axial force above this, N ...
+    pub stall_force_n: f64,
+    /// ... with lateral force below this, N ...
+    pub flat_force_n: f64,
+    /// ... for this long, s.
+    pub stall_time_s: f64,
+    /// Axial force held while searching, N.
+    pub search_force_n: f64,
+    /// Axial speed per newton of force error while searching, mm/s per N.
+    pub force_gain_mm_s_per_n: f64,
+    /// Radial step per turn of the spiral, mm.
+    pub pitch_mm: f64,
+    /// Speed along the spiral, mm/s.
+    pub speed_mm_s: f64,
+    /// The search gives up beyond this radius, mm.
+    pub max_radius_mm: f64,
+    /// The tip has dropped in when the depth has grown this much since the search
+    /// began, mm.
+    pub drop_mm: f64,
 }
 
 /// `[robot]`: the FANUC controller's Stream Motion end.
@@ -449,6 +499,33 @@ impl RunConfig {
         if self.log.dir.as_os_str().is_empty() {
             c.fail("log.dir", "must name a directory");
         }
+        if let Some(sc) = &self.schedule {
+            c.all_finite("schedule.contact_zone_mm", &sc.contact_zone_mm);
+            if sc.contact_zone_mm[0] >= sc.contact_zone_mm[1] {
+                c.fail(
+                    "schedule.contact_zone_mm",
+                    format!("[from, to] must rise, got {:?}", sc.contact_zone_mm),
+                );
+            }
+            c.positive("schedule.contact_speed_mm_s", sc.contact_speed_mm_s);
+            c.positive("schedule.deep_speed_mm_s", sc.deep_speed_mm_s);
+        }
+        if let Some(se) = &self.search {
+            for (key, x) in [
+                ("search.max_depth_mm", se.max_depth_mm),
+                ("search.stall_force_n", se.stall_force_n),
+                ("search.flat_force_n", se.flat_force_n),
+                ("search.stall_time_s", se.stall_time_s),
+                ("search.search_force_n", se.search_force_n),
+                ("search.force_gain_mm_s_per_n", se.force_gain_mm_s_per_n),
+                ("search.pitch_mm", se.pitch_mm),
+                ("search.speed_mm_s", se.speed_mm_s),
+                ("search.max_radius_mm", se.max_radius_mm),
+                ("search.drop_mm", se.drop_mm),
+            ] {
+                c.positive(key, x);
+            }
+        }
         if let Some(st) = &self.stability {
             c.positive("stability.kd_linear", st.kd_linear);
             c.positive("stability.kd_angular", st.kd_angular);
@@ -487,7 +564,44 @@ impl RunConfig {
         }
     }
 
-    /// The loop model for Theorem 1.
+    /// The feed law the stability checks take: `[feed]`'s, at the fastest speed the
+    /// schedule commands when there is one (the feed row must hold at every speed).
+    pub fn checked_feed(&self) -> FeedLaw {
+        let feed = self.feed();
+        match self.feed_schedule() {
+            Some(s) => FeedLaw {
+                feed_speed: s.max_speed(feed.feed_speed),
+                ..feed
+            },
+            None => feed,
+        }
+    }
+
+    /// `[schedule]`, SI.
+    pub fn feed_schedule(&self) -> Option<FeedSchedule> {
+        self.schedule.as_ref().map(|s| FeedSchedule {
+            contact_zone: (s.contact_zone_mm[0] * 1e-3, s.contact_zone_mm[1] * 1e-3),
+            contact_speed: (s.contact_speed_mm_s * 1e-3) as f32,
+            deep_speed: (s.deep_speed_mm_s * 1e-3) as f32,
+        })
+    }
+
+    /// `[search]`, SI.
+    pub fn search_settings(&self) -> Option<SearchSettings> {
+        self.search.as_ref().map(|s| SearchSettings {
+            max_depth: s.max_depth_mm * 1e-3,
+            stall_force: s.stall_force_n as f32,
+            flat_force: s.flat_force_n as f32,
+            stall_time: s.stall_time_s,
+            search_force: s.search_force_n as f32,
+            force_gain: (s.force_gain_mm_s_per_n * 1e-3) as f32,
+            pitch: s.pitch_mm * 1e-3,
+            speed: s.speed_mm_s * 1e-3,
+            max_radius: s.max_radius_mm * 1e-3,
+            drop: s.drop_mm * 1e-3,
+        })
+    }
+
     /// Where a trial must start, if the file says (`task.start_pose_mm_deg`).
     pub fn start_pose(&self) -> Option<StartPose> {
         let t = &self.task;
@@ -561,9 +675,8 @@ impl RunConfig {
                 workspace_min: mm(v.workspace_min_mm),
                 workspace_max: mm(v.workspace_max_mm),
             },
-            // The paper's feed law; a feed schedule and a search are not configurable yet.
-            schedule: None,
-            search: None,
+            schedule: self.feed_schedule(),
+            search: self.search_settings(),
         }
     }
 }
@@ -663,6 +776,66 @@ mod tests {
         }
         let pose = EXAMPLE.replace("tip_in_sensor = [0.0, 0.0, -60.0,", "tip_in_sensor = [0.0,");
         assert!(error(&pose).contains("tip_in_sensor"), "{}", error(&pose));
+    }
+
+    #[test]
+    fn the_feed_schedule_and_the_search_are_off_unless_their_tables_are_given() {
+        let c = parse(EXAMPLE).expect("valid");
+        let s = c.insertion_settings();
+        assert_eq!((s.schedule, s.search), (None, None));
+        assert_eq!(c.checked_feed(), c.feed());
+        // The example's commented tables, uncommented, are the controller's presets.
+        let on = EXAMPLE
+            .lines()
+            .skip_while(|l| !l.starts_with("# [schedule]"))
+            .take_while(|l| !l.starts_with("# [delay]"))
+            .map(|l| l.strip_prefix("# ").unwrap_or(l))
+            .collect::<Vec<_>>()
+            .join("\n");
+        let c = parse(&format!("{EXAMPLE}\n{on}")).expect("valid");
+        let s = c.insertion_settings();
+        let sched = s.schedule.expect("a schedule");
+        assert!((sched.contact_zone.0 - FeedSchedule::FAST.contact_zone.0).abs() < 1e-12);
+        assert!((sched.contact_zone.1 - FeedSchedule::FAST.contact_zone.1).abs() < 1e-12);
+        assert!((sched.contact_speed - FeedSchedule::FAST.contact_speed).abs() < 1e-9);
+        assert!((sched.deep_speed - FeedSchedule::FAST.deep_speed).abs() < 1e-9);
+        let search = s.search.expect("a search");
+        let preset = SearchSettings::CHAMFER_1MM;
+        for (got, want) in [
+            (search.max_depth, preset.max_depth),
+            (f64::from(search.stall_force), f64::from(preset.stall_force)),
+            (f64::from(search.flat_force), f64::from(preset.flat_force)),
+            (search.stall_time, preset.stall_time),
+            (
+                f64::from(search.search_force),
+                f64::from(preset.search_force),
+            ),
+            (f64::from(search.force_gain), f64::from(preset.force_gain)),
+            (search.pitch, preset.pitch),
+            (search.speed, preset.speed),
+            (search.max_radius, preset.max_radius),
+            (search.drop, preset.drop),
+        ] {
+            assert!(
+                (got - want).abs() < 1e-9 * want.abs().max(1.0),
+                "{got} vs {want}"
+            );
+        }
+        // The checks take the schedule's fastest speed, 20 mm/s.
+        assert!((c.checked_feed().feed_speed - 0.020).abs() < 1e-9);
+        // Strict as the rest: a missing key, an unknown one, a bad value.
+        let missing = on.replace("drop_mm = 0.4", "");
+        assert!(error(&format!("{EXAMPLE}\n{missing}")).contains("drop_mm"));
+        let typo = on.replace("pitch_mm", "pich_mm");
+        assert!(error(&format!("{EXAMPLE}\n{typo}")).contains("pich_mm"));
+        let bad = on
+            .replace("[-0.5, 2.0]", "[2.0, -0.5]")
+            .replace("speed_mm_s = 6.0", "speed_mm_s = 0.0");
+        let e = error(&format!("{EXAMPLE}\n{bad}"));
+        assert!(
+            e.contains("schedule.contact_zone_mm") && e.contains("search.speed_mm_s"),
+            "{e}"
+        );
     }
 
     #[test]

@@ -181,9 +181,10 @@ pub fn check_model(
         file.checksum
     )?;
     writeln!(out, "provenance: {}", file.provenance)?;
-    let (report, text) = crate::report::stability(&gmr, &config.feed(), &config.stability());
+    let feed = config.checked_feed();
+    let (report, text) = crate::report::stability(&gmr, &feed, &config.stability());
     write!(out, "{text}")?;
-    let (delay, text) = crate::report::delay(&gmr, &config.feed(), &config.delay()?)?;
+    let (delay, text) = crate::report::delay(&gmr, &feed, &config.delay()?)?;
     write!(out, "{text}")?;
     let failed = match (report.holds(), delay.holds()) {
         (true, true) => None,

@@ -23,6 +23,9 @@ pub fn run(path: &Path, trials: u32, allow_unstable: bool) -> CliResult {
         Err(e) => return Err(e.into()),
     };
     let mut sensor = run::open_sensor(&config, &mut out)?;
+    for line in host::controller::realtime::apply(&config.realtime(), sensor.thread()) {
+        println!("{line}");
+    }
     let summary = run::run_trials(&config, &model, &mut sensor, trials, &mut out)?;
     let stats = sensor.stats();
     println!(

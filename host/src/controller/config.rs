@@ -14,6 +14,7 @@ use shared::admittance::{FeedLaw, TwistLimits};
 use shared::frames::Transform;
 
 use super::insertion::{FeedSchedule, InsertionSettings};
+use super::realtime::RealtimeSettings;
 use super::search::SearchSettings;
 use super::supervisor::{StartPose, SupervisorLimits};
 use crate::report::StabilitySettings;
@@ -64,6 +65,27 @@ pub struct RunConfig {
     /// paper); optional, off.
     #[serde(default)]
     pub search: Option<SearchConfig>,
+    /// `[realtime]`: the loops' scheduling; optional (`RealtimeSettings::default`).
+    #[serde(default)]
+    pub realtime: Option<RealtimeConfig>,
+}
+
+/// `[realtime]`: `SCHED_FIFO` for the control loop and the poller, memory locked, CPU
+/// pinning (`host::controller::realtime`).
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RealtimeConfig {
+    /// The control loop's `SCHED_FIFO` priority, 1–98 (the poller's is one more); 0:
+    /// normal scheduling.
+    pub priority: i32,
+    /// Lock the process's memory (`mlockall`).
+    pub lock_memory: bool,
+    /// Pin the control loop to this CPU; optional.
+    #[serde(default)]
+    pub control_cpu: Option<usize>,
+    /// Pin the poller to this CPU; optional.
+    #[serde(default)]
+    pub poller_cpu: Option<usize>,
 }
 
 /// `[schedule]`: slow through the chamfer and the bore's entrance, fast below
@@ -526,6 +548,14 @@ impl RunConfig {
                 c.positive(key, x);
             }
         }
+        if let Some(rt) = &self.realtime
+            && !(0..=98).contains(&rt.priority)
+        {
+            c.fail(
+                "realtime.priority",
+                format!("must be 0 (off) or 1–98, got {}", rt.priority),
+            );
+        }
         if let Some(st) = &self.stability {
             c.positive("stability.kd_linear", st.kd_linear);
             c.positive("stability.kd_angular", st.kd_angular);
@@ -584,6 +614,18 @@ impl RunConfig {
             contact_speed: (s.contact_speed_mm_s * 1e-3) as f32,
             deep_speed: (s.deep_speed_mm_s * 1e-3) as f32,
         })
+    }
+
+    /// `[realtime]`, or its defaults.
+    pub fn realtime(&self) -> RealtimeSettings {
+        self.realtime
+            .as_ref()
+            .map_or_else(RealtimeSettings::default, |r| RealtimeSettings {
+                priority: r.priority,
+                lock_memory: r.lock_memory,
+                control_cpu: r.control_cpu,
+                poller_cpu: r.poller_cpu,
+            })
     }
 
     /// `[search]`, SI.
@@ -836,6 +878,25 @@ mod tests {
             e.contains("schedule.contact_zone_mm") && e.contains("search.speed_mm_s"),
             "{e}"
         );
+    }
+
+    #[test]
+    fn realtime_defaults_to_fifo_80_with_memory_locked_and_is_checked() {
+        assert_eq!(
+            parse(EXAMPLE).expect("valid").realtime(),
+            RealtimeSettings::default()
+        );
+        let set =
+            format!("{EXAMPLE}\n[realtime]\npriority = 50\nlock_memory = false\npoller_cpu = 1\n");
+        let r = parse(&set).expect("valid").realtime();
+        assert_eq!(
+            (r.priority, r.lock_memory, r.control_cpu, r.poller_cpu),
+            (50, false, None, Some(1))
+        );
+        let bad = set.replace("priority = 50", "priority = 99");
+        assert!(error(&bad).contains("realtime.priority: must be 0 (off) or 1–98, got 99"));
+        let missing = set.replace("lock_memory = false\n", "");
+        assert!(error(&missing).contains("lock_memory"));
     }
 
     #[test]

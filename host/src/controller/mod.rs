@@ -1,7 +1,8 @@
 //! The insertion controller (`pegctl run`, and `pegctl demo` in the virtual cell):
 //! the admittance loop ([`insertion`]), the safety supervisor ([`supervisor`]) and the
 //! Stream Motion trial around them ([`trial`]); for a real cell, its configuration file
-//! ([`config`]), the 1 kHz sensor poller ([`poller`]), the stop on SIGINT/SIGTERM
+//! ([`config`]), the 1 kHz sensor poller ([`poller`]), real-time scheduling
+//! ([`realtime`]), the stop on SIGINT/SIGTERM
 //! ([`interrupt`]) and `pegctl run` itself ([`run`]).
 //! docs/controller.md says how it works.
 
@@ -9,6 +10,7 @@ pub mod config;
 pub mod insertion;
 pub mod interrupt;
 pub mod poller;
+pub mod realtime;
 pub mod run;
 pub mod search;
 pub mod sensor;

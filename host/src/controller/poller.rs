@@ -87,6 +87,13 @@ where
         })
     }
 
+    /// The polling thread's handle, for its scheduling ([`super::realtime`]); `None`
+    /// once stopped.
+    pub fn thread(&self) -> Option<libc::pthread_t> {
+        use std::os::unix::thread::JoinHandleExt;
+        self.thread.as_ref().map(|t| t.as_pthread_t())
+    }
+
     /// The counters so far.
     pub fn stats(&self) -> PollerStats {
         lock(&self.slot).stats

@@ -14,11 +14,11 @@ use std::time::Duration;
 use host::controller::config::ConfigFileError;
 use serde::Deserialize;
 
-use crate::demo::{CONDITIONS, Condition};
 use crate::physics::geometry::Geometry;
 use crate::physics::sim::{CellConfig, ContactParams, JointParams, ServoParams};
 use crate::robot::{RobotProfile, VelocityPiArm};
 use crate::trials::MisalignmentDraw;
+use crate::trials::{CONDITIONS, Condition};
 
 /// The shipped cell files, by the `--robot` name that picks them.
 pub const SHIPPED: [(&str, &str); 2] = [

@@ -158,44 +158,7 @@ pub fn capture_range(g: &Geometry) -> f64 {
     g.hole_chamfer + g.peg_chamfer + g.clearance() / 2.0
 }
 
-/// One of Table I's conditions: the bounds of the start misalignment (drawn per axis or
-/// radially, [`trials::MisalignmentDraw`]).
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Condition {
-    pub name: &'static str,
-    pub offset_mm: f64,
-    pub tilt_deg: f64,
-    /// The paper's row: success %, cycle s, contact force N, contact torque N·m.
-    pub paper: (f64, f64, f64, f64),
-}
-
-/// Table I's conditions and the paper's results for them.
-pub const CONDITIONS: [Condition; 4] = [
-    Condition {
-        name: "(a)",
-        offset_mm: 1.0,
-        tilt_deg: 1.0,
-        paper: (100.0, 2.2, 1.87, 0.023),
-    },
-    Condition {
-        name: "(b)",
-        offset_mm: 2.0,
-        tilt_deg: 1.0,
-        paper: (100.0, 2.3, 2.03, 0.025),
-    },
-    Condition {
-        name: "(c)",
-        offset_mm: 1.0,
-        tilt_deg: 3.0,
-        paper: (96.0, 2.8, 1.91, 0.032),
-    },
-    Condition {
-        name: "(d)",
-        offset_mm: 2.0,
-        tilt_deg: 3.0,
-        paper: (96.0, 2.8, 2.21, 0.030),
-    },
-];
+pub use crate::trials::{CONDITIONS, Condition};
 
 /// The controllers every condition runs, in the table's order. Two run the paper's
 /// feed law as the paper ran it (10 mm/s, stopping at 20 N): the feed alone and the

@@ -34,12 +34,17 @@
 //! `demo::loop_delay`'s "half a cycle" is the hold's mean delay and its
 //! `2/(2π f_s)` the servo's: both are here as dynamics, not as added delay.
 //!
+//! On a torque-level velocity PI (the `paper` profile) the servo and the integrator are
+//! replaced by the arm's own dynamics, `m ẍ = K_P(ẋ_c − ẋ) + K_I(x_c − x) − k x`
+//! ([`ArmDynamics`]): the contact loads this arm, so the plant depends on `k`.
+//!
 //! # What the answer depends on
 //!
-//! `a` and `k` enter only as the product `a k`, so the critical admittance is
-//! `(a k)_crit / k`, smallest at the stiffest contact. [`AxisLoop::limit`] still
-//! evaluates a grid over the stiffness range and takes the smallest (verified, not
-//! assumed; a model with stiffness-dependent dynamics would keep working).
+//! Behind a servo `a` and `k` enter only as the product `a k`, so the critical
+//! admittance is `(a k)_crit / k`, smallest at the stiffest contact; behind an arm
+//! they do not. [`AxisLoop::limit`] evaluates a grid over the stiffness range and
+//! takes the smallest either way, and the worse of the shaping lag and none (a jerk
+//! limiter passes small steps unshaped).
 //!
 //! # The margin: a gain margin
 //!

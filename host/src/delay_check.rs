@@ -248,7 +248,7 @@ const INTEGRAL_COUPLING: f64 = 1e-3;
 impl ArmDynamics {
     /// Whether the loop against stiffness `k` models `x_c`. The integral's own mode lies
     /// at `s ≈ −a K_I/(1 + a K_P)`: stable for every yielding admittance, and slower
-    /// than the contact by `K_I/k`. Below [`INTEGRAL_COUPLING`] it is left out: its
+    /// than the contact by `K_I/k`. Below `K_I/k` = 1e-3 it is left out: its
     /// stiffness is still added to the contact's (so the fast dynamics stay exact to a
     /// part in `K_I/k`), and its root, within ~1e-9 of the unit circle at the small gains
     /// the search starts from, is below what the stability test resolves.

@@ -106,8 +106,8 @@ impl ArmSettings {
     /// The paper profile's arm: 10 kg and 0.05 kg·m² (*assumed*, the heavy end: no
     /// figure found for the LR Mate 200iD/7L; a 6-axis arm's end mass with its
     /// reflected motor inertia is of order a few to tens of kg, and the impact force
-    /// grows as √m), and the stability report's gains with [P]'s rule `K_P = K_dᵀ`
-    /// (`StabilitySettings::default`, *assumed*: [P] gives no number). The virtual
+    /// grows as √m), and the stability report's gains with the paper's rule `K_P = K_dᵀ`
+    /// (`StabilitySettings::default`, *assumed*: the paper gives no number). The virtual
     /// cell's `paper` arm is this one.
     pub fn paper() -> Self {
         let gains = StabilitySettings::default();

@@ -156,7 +156,7 @@ impl RunSummary {
                 _ => None,
             })
             .chain(self.retract_abort.as_ref().map(|(_, reason)| reason));
-        reasons.into_iter().find_map(|reason| match reason {
+        reasons.find_map(|reason| match reason {
             StopReason::Interrupted(signal) => Some(*signal),
             _ => None,
         })
@@ -296,7 +296,7 @@ pub fn run_trials(
         })?;
     let mut summary = RunSummary::default();
     let mut home = None;
-    let start = config.start_pose();
+    let start_pose = config.start_pose();
     for n in 1..=trials {
         if let Some(start) = home.filter(|_| n > 1) {
             match retract(&mut client, sensor, &settings, &start) {
@@ -317,7 +317,7 @@ pub fn run_trials(
             &mut client,
             sensor,
             |flange| {
-                if let Some(start) = &start {
+                if let Some(start) = &start_pose {
                     start.check(flange)?;
                 }
                 home.get_or_insert(*flange);

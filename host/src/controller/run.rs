@@ -148,7 +148,7 @@ impl RunSummary {
 
     /// The signal that stopped the run, if one did (a trial or a retract).
     pub fn interrupted(&self) -> Option<super::interrupt::Interrupt> {
-        let reasons = self
+        let mut reasons = self
             .trials
             .iter()
             .filter_map(|t| match &t.outcome {

@@ -48,7 +48,7 @@ fn a_whole_insertion_steps_without_allocating() {
     // the stall and the spiral search run, until the 10 s timeout (1251 cycles).
     let mut flange = start;
     let (mut cycles, mut before) = (0u64, 0usize);
-    loop {
+    let outcome = loop {
         let depth = start.translation.vector.z - flange.translation.vector.z;
         let fz = ((depth - 2e-3) * 2e4).max(0.0) as f32;
         let sample = Ok(SensorSample {
@@ -72,8 +72,12 @@ fn a_whole_insertion_steps_without_allocating() {
             }
         }
         assert!(cycles < 100_000, "the trial ends");
-    }
+    };
     let during = ALLOCATIONS.load(Ordering::SeqCst) - before;
+    println!(
+        "{cycles} cycles: {outcome:?}, depth {:.2} mm",
+        insertion.depth() * 1e3
+    );
     assert!(cycles > 1000, "a whole trial: {cycles} cycles");
     assert_eq!(during, 0, "{during} allocations in {cycles} cycles");
 }

@@ -63,13 +63,7 @@ fn a_whole_insertion_steps_without_allocating() {
         cycles += 1;
         match step {
             Step::Move(next) => flange = next,
-            Step::Done(outcome) => {
-                println!(
-                    "{cycles} cycles: {outcome:?}, depth {:.2} mm",
-                    insertion.depth() * 1e3
-                );
-                break;
-            }
+            Step::Done(outcome) => break outcome,
         }
         assert!(cycles < 100_000, "the trial ends");
     };
@@ -79,5 +73,6 @@ fn a_whole_insertion_steps_without_allocating() {
         insertion.depth() * 1e3
     );
     assert!(cycles > 1000, "a whole trial: {cycles} cycles");
+    assert_eq!(outcome, host::controller::Outcome::Timeout);
     assert_eq!(during, 0, "{during} allocations in {cycles} cycles");
 }

@@ -334,10 +334,11 @@ impl LoopProfile {
         )
     }
 
-    /// A torque-level Cartesian velocity loop (the loop Theorem 1 models, e.g. 1 kHz
-    /// on a research interface): `delay` is its measured read-to-torque latency, no
-    /// command shaping, the velocity loop's closed-loop bandwidth `servo_bandwidth_hz`
-    /// (none for an ideal one). No figure is published for the paper's cell.
+    /// A torque-level Cartesian velocity loop idealised as a velocity servo the contact
+    /// does not load: `delay` its read-to-torque latency, no command shaping, its
+    /// closed-loop bandwidth `servo_bandwidth_hz` (none for an ideal one). A comparison
+    /// row; the loop Theorem 1 models, loaded by the contact, is
+    /// [`LoopProfile::velocity_pi`].
     pub fn torque_loop(
         cycle: f64,
         delay: f64,

@@ -210,12 +210,13 @@ impl LoopSettings {
                 self.transport_delay_ms * ms,
                 lag_ms * ms,
             );
-            let profile = match arm {
-                Some(arm) if self.servo_bandwidth_hz.is_none() => {
-                    LoopProfile::velocity_pi(cycle, delay, lag, arm)?
-                }
-                Some(_) => return Err(DelayError::ArmAndServo),
-                None => LoopProfile::new(cycle, delay, lag, self.servo_bandwidth_hz)?,
+            // An arm and a servo bandwidth together: `validate` refuses it.
+            let profile = LoopProfile {
+                cycle,
+                transport_delay: delay,
+                shaping_lag: lag,
+                servo_bandwidth_hz: self.servo_bandwidth_hz,
+                arm,
             };
             AxisLoop::new(profile, StiffnessRange::new(k[0], k[1])?)
         };

@@ -1,7 +1,7 @@
 //! The controller's per-cycle path (`Insertion::step`: supervisor, wrench transform,
 //! admittance law, jerk shaping, setpoint) performs no heap allocation once running:
-//! counted by a wrapping global allocator over a whole simulated insertion, through
-//! free space, contact and the search (issue 17, "no allocation in the per-cycle path").
+//! counted by a wrapping global allocator over a whole simulated trial, through free
+//! space, contact and the search (issue 17, "no allocation in the per-cycle path").
 #![allow(clippy::unwrap_used, clippy::expect_used)] // a test fails by panicking
 
 use std::alloc::{GlobalAlloc, Layout, System};
@@ -31,7 +31,7 @@ unsafe impl GlobalAlloc for Counting {
 static GLOBAL: Counting = Counting;
 
 #[test]
-fn a_whole_insertion_steps_without_allocating() {
+fn a_whole_trial_steps_without_allocating() {
     let mut a = SMatrix::<f64, 4, 6>::zeros();
     a[(0, 0)] = 1e-4;
     a[(1, 1)] = 1e-4;

@@ -4,8 +4,8 @@
 //! space, contact and the search (issue 17, "no allocation in the per-cycle path").
 #![allow(clippy::unwrap_used, clippy::expect_used)] // a test fails by panicking
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
+#[path = "../../shared/tests/alloc_counter/mod.rs"]
+mod alloc_counter;
 
 use host::controller::{
     FeedSchedule, Insertion, InsertionSettings, SearchSettings, SensorSample, Step,
@@ -13,22 +13,6 @@ use host::controller::{
 use nalgebra::{Isometry3, SMatrix, Translation3, Vector3};
 use shared::frames::Wrench;
 use shared::gmr::{CellGmr, JointGaussian};
-
-struct Counting;
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-}
-
-#[global_allocator]
-static GLOBAL: Counting = Counting;
 
 #[test]
 fn a_whole_trial_steps_without_allocating() {
@@ -47,8 +31,7 @@ fn a_whole_trial_steps_without_allocating() {
     // top face, no hole) with a small lateral load: free space, the schedule, contact,
     // the stall and the spiral search run, until the 10 s timeout (1251 cycles).
     let mut flange = start;
-    let (mut cycles, mut before) = (0u64, 0usize);
-    let outcome = loop {
+    let mut cycle = |flange: &mut Isometry3<f64>| {
         let depth = start.translation.vector.z - flange.translation.vector.z;
         let fz = ((depth - 2e-3) * 2e4).max(0.0) as f32;
         let sample = Ok(SensorSample {
@@ -56,18 +39,28 @@ fn a_whole_trial_steps_without_allocating() {
             age_us: 1_000,
             status: 0,
         });
-        if cycles == 10 {
-            before = ALLOCATIONS.load(Ordering::SeqCst); // after the first cycles' set-up
+        match insertion.step(&sample, flange).0 {
+            Step::Move(next) => {
+                *flange = next;
+                None
+            }
+            Step::Done(outcome) => Some(outcome),
         }
-        let (step, _record) = insertion.step(&sample, &flange);
-        cycles += 1;
-        match step {
-            Step::Move(next) => flange = next,
-            Step::Done(outcome) => break outcome,
-        }
-        assert!(cycles < 100_000, "the trial ends");
     };
-    let during = ALLOCATIONS.load(Ordering::SeqCst) - before;
+    // The first cycles set up (the trial log's first records); the count starts after.
+    for _ in 0..10 {
+        assert!(cycle(&mut flange).is_none(), "still running");
+    }
+    let ((outcome, cycles), during) = alloc_counter::allocations_in(|| {
+        let mut cycles = 10u64;
+        loop {
+            cycles += 1;
+            if let Some(outcome) = cycle(&mut flange) {
+                break (outcome, cycles);
+            }
+            assert!(cycles < 100_000, "the trial ends");
+        }
+    });
     println!(
         "{cycles} cycles: {outcome:?}, depth {:.2} mm",
         insertion.depth() * 1e3

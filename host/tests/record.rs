@@ -543,10 +543,23 @@ fn pegctl_record_killed_mid_trial_leaves_a_readable_log() {
         stdin.write_all(piece).expect("writes");
     }
     stdin.flush().expect("flushes");
-    let mut waited = 0;
-    while std::fs::metadata(&log_path).map_or(0, |m| m.len()) < 10_000 && waited < 1000 {
+    // Wait on what is asserted below (over 100 samples logged), not on the file's size:
+    // the poses come first and fill the first kilobytes.
+    let logged = |path: &Path| {
+        read_log(path).map_or(0, |log| {
+            log.records
+                .iter()
+                .filter(|r| matches!(r, Record::Sample { .. }))
+                .count()
+        })
+    };
+    let waiting = std::time::Instant::now();
+    while logged(&log_path) <= 100 {
+        assert!(
+            waiting.elapsed() < std::time::Duration::from_secs(60),
+            "the recorder logged no more than 100 samples in 60 s"
+        );
         std::thread::sleep(std::time::Duration::from_millis(10));
-        waited += 1;
     }
     child.kill().expect("SIGKILL");
     child.wait().expect("reaped");

@@ -1,30 +1,12 @@
 //! The hot path (GMR evaluation, the admittance step, the tip transform, link encoding
 //! and decoding) performs no heap allocation: counted by a wrapping global allocator.
+mod alloc_counter;
 mod common;
-
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
 
 use shared::admittance::{AdmittanceLaw, FeedLaw, TwistLimits};
 use shared::frames::{Sensor, Tip, Transform, Wrench};
 use shared::gmr::Gmr;
 use shared::link::{FrameReader, MAX_FRAME, Message, Reading, Sample, encode};
-
-struct Counting;
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-}
-
-#[global_allocator]
-static GLOBAL: Counting = Counting;
 
 #[test]
 fn hot_path_allocates_nothing() {
@@ -40,29 +22,30 @@ fn hot_path_allocates_nothing() {
     let mut reader = FrameReader::new();
     let mut buf = [0u8; MAX_FRAME];
 
-    let before = ALLOCATIONS.load(Ordering::SeqCst);
-    let mut checksum = 0.0f32;
-    for (i, w) in inputs.iter().enumerate() {
-        let tip = to_tip.wrench(w);
-        checksum += gmr.evaluate(&tip).map_or(0.0, |y| y[0]);
-        checksum += law.step(&tip, 0.008).map_or(0.0, |t| t.linear.x);
-        let msg = Message::Sample(Sample {
-            seq: i as u32,
-            time_us: i as u64 * 1000,
-            reading: Reading::Wrench(w.to_array()),
-            status: Default::default(),
-        });
-        let n = encode(&msg, &mut buf).unwrap();
-        for b in &buf[..n] {
-            if let Some(Ok(Message::Sample(s))) = reader.push(*b) {
-                checksum += s.seq as f32 * 0.0;
+    let (checksum, during) = alloc_counter::allocations_in(|| {
+        let mut checksum = 0.0f32;
+        for (i, w) in inputs.iter().enumerate() {
+            let tip = to_tip.wrench(w);
+            checksum += gmr.evaluate(&tip).map_or(0.0, |y| y[0]);
+            checksum += law.step(&tip, 0.008).map_or(0.0, |t| t.linear.x);
+            let msg = Message::Sample(Sample {
+                seq: i as u32,
+                time_us: i as u64 * 1000,
+                reading: Reading::Wrench(w.to_array()),
+                status: Default::default(),
+            });
+            let n = encode(&msg, &mut buf).unwrap();
+            for b in &buf[..n] {
+                if let Some(Ok(Message::Sample(s))) = reader.push(*b) {
+                    checksum += s.seq as f32 * 0.0;
+                }
             }
         }
-    }
-    let after = ALLOCATIONS.load(Ordering::SeqCst);
+        checksum
+    });
     assert!(checksum.is_finite());
-    assert_eq!(after - before, 0, "allocations on the hot path");
-    // The counter is live: an allocation here is seen.
-    let probe = std::hint::black_box(vec![0u8; 16]);
-    assert!(ALLOCATIONS.load(Ordering::SeqCst) > after && probe.len() == 16);
+    assert_eq!(during, 0, "allocations on the hot path");
+    // The counter is live: an allocation inside it is seen.
+    let (probe, seen) = alloc_counter::allocations_in(|| std::hint::black_box(vec![0u8; 16]));
+    assert!(seen == 1 && probe.len() == 16, "{seen} allocations seen");
 }

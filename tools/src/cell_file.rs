@@ -116,6 +116,7 @@ struct CellFile {
     mount: MountSection,
     servo: ServoSection,
     dynamics: DynamicsSection,
+    sensor: SensorSection,
     integration: IntegrationSection,
     misalignment: MisalignmentSection,
 }
@@ -198,6 +199,13 @@ struct ServoSection {
 struct DynamicsSection {
     peg_mass_kg: f64,
     gravity_m_s2: f64,
+}
+
+/// `[sensor]`: the virtual Mini45.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SensorSection {
+    gauge_noise_counts: f64,
 }
 
 /// `[integration]`.
@@ -401,6 +409,7 @@ impl CellFile {
         c.positive("servo.bandwidth_hz", s.bandwidth_hz);
         c.positive("dynamics.peg_mass_kg", self.dynamics.peg_mass_kg);
         c.non_negative("dynamics.gravity_m_s2", self.dynamics.gravity_m_s2);
+        c.non_negative("sensor.gauge_noise_counts", self.sensor.gauge_noise_counts);
         let dt = self.integration.substep_us;
         if c.finite("integration.substep_us", dt) && !(SUBSTEP_US.0..=SUBSTEP_US.1).contains(&dt) {
             c.fail(
@@ -492,6 +501,7 @@ impl CellFile {
                 peg_mass: self.dynamics.peg_mass_kg,
                 gravity: self.dynamics.gravity_m_s2,
                 substep: self.integration.substep_us / 1e6,
+                gauge_noise_counts: self.sensor.gauge_noise_counts,
             },
             robot,
             draw: match d.draw {

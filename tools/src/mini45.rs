@@ -97,6 +97,14 @@ pub struct Mini45Config {
     pub seed: u64,
 }
 
+/// The gauge noise of a measured Mini45, σ in gauge counts: 3.8 counts through the
+/// default calibration ([`Mini45Config::default`]) is σ 57 mN on Fz, 28 mN on Fx and Fy
+/// and 1.0 mN·m on the torques (`Σ_j M_ij² σ²` per channel). Measured on an SI-145-5:
+/// "σ_Fz ≈ 57 mN, σ_Fx ≈ 15 mN" on one unit, 20 / 19 mN on Fx / Fy on another
+/// (docs/cell-parameters.md, "gauge noise in trials"); the force channels take the
+/// larger, Fz's, so Fx and Fy are the pessimistic 1.4–1.9× the measured.
+pub const MEASURED_GAUGE_NOISE_COUNTS: f64 = 3.8;
+
 impl Default for Mini45Config {
     /// A Mini45 with the SI-145-5 calibration (±145 N, ±290 N axial, ±5 N·m),
     /// full scale at about 20,000 gauge counts, with cross-coupling as a real

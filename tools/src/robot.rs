@@ -215,12 +215,14 @@ impl RobotProfile {
     }
 
     /// The default cell on this profile: the stiff chain of [`Self::chain`] (no
-    /// compliant mount), this profile's servo, driven by this profile's robot.
+    /// compliant mount), this profile's servo, driven by this profile's robot, read by
+    /// a Mini45 with a measured one's gauge noise.
     pub fn physics(&self) -> CellConfig {
         let base = CellConfig::default();
         self.apply(CellConfig {
             joint: self.chain(&base.geometry),
             servo: self.servo().unwrap_or(base.servo),
+            gauge_noise_counts: crate::mini45::MEASURED_GAUGE_NOISE_COUNTS,
             ..base
         })
     }

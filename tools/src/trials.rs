@@ -298,7 +298,7 @@ pub fn run(
     let mut hook = PhysicsHook::new(physics, layout, &home, cycle);
     hook.settle(0.2);
     let cell = hook.cell();
-    let session = open_sensor(hook.load())?;
+    let session = open_sensor(hook.load(), physics.gauge_noise_counts, start)?;
     let mut settings = InsertionSettings::paper(sensor_in_flange, length, APPROACH, &home);
     adjust(&mut settings);
     settings.cycle = cycle;
@@ -379,15 +379,30 @@ pub fn run(
     })
 }
 
-/// The virtual Mini45 on an in-process bus reading `load`, opened and biased through
-/// the driver (`shared::ati::Session`) as on a cell.
-fn open_sensor(load: SharedLoad) -> Result<Session<LoopbackBus, SimClock>, CellError> {
+/// The virtual Mini45 on an in-process bus reading `load` with gauge noise of σ
+/// `noise_counts`, opened and biased through the driver (`shared::ati::Session`) as on
+/// a cell. The noise is seeded by the start, so every controller tried from one start
+/// meets the same noise (the rows of a table stay paired).
+fn open_sensor(
+    load: SharedLoad,
+    noise_counts: f64,
+    start: &Misalignment,
+) -> Result<Session<LoopbackBus, SimClock>, CellError> {
     let clock = SimClock::default();
-    let sensor = VirtualMini45::new(Mini45Config::default(), Box::new(load))
-        .ok_or(CellError::SingularCalibration)?;
+    let bits = start.offset.iter().chain(&start.tilt);
+    let seed = bits.fold(0xcbf2_9ce4_8422_2325u64, |h, x| {
+        (h ^ x.to_bits()).wrapping_mul(0x0100_0000_01b3)
+    });
+    let config = Mini45Config {
+        noise_counts,
+        seed,
+        ..Mini45Config::default()
+    };
+    let base_id = config.base_id;
+    let sensor =
+        VirtualMini45::new(config, Box::new(load)).ok_or(CellError::SingularCalibration)?;
     let bus = LoopbackBus::new(sensor, clock.clone());
-    let mut session = Session::open(bus, clock, Mini45Config::default().base_id, 2_000)
-        .map_err(CellError::Sensor)?;
+    let mut session = Session::open(bus, clock, base_id, 2_000).map_err(CellError::Sensor)?;
     session.take_bias(32).map_err(CellError::Bias)?;
     Ok(session)
 }

@@ -120,6 +120,7 @@ fn a_negative_stiffness_nan_and_other_bad_values_are_each_named_with_their_line(
         .replace("hole_depth_mm = 30.0", "hole_depth_mm = 15.0")
         .replace("latency_ms = 16.0", "latency_ms = -1.0")
         .replace("substep_us = 50.0", "substep_us = 500.0")
+        .replace("gauge_noise_counts = 3.8", "gauge_noise_counts = -1")
         .replace("cycle_ms = 8 ", "cycle_ms = 6 ")
         .replace("d = { offset_mm = 2.0", "d = { offset_mm = -2.0")
         .replace(
@@ -132,6 +133,7 @@ fn a_negative_stiffness_nan_and_other_bad_values_are_each_named_with_their_line(
         "geometry.hole_depth_mm",
         "servo.latency_ms",
         "integration.substep_us",
+        "sensor.gauge_noise_counts",
         "robot.cycle_ms",
         "misalignment.d.offset_mm",
         "misalignment.c.tilt_deg",

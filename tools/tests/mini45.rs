@@ -157,3 +157,51 @@ fn firmware_3_7_reports_no_counts_and_the_driver_assumes_the_default() {
     assert!(s.info().counts_assumed);
     assert_eq!(s.info().counts_per_force, 1_000_000);
 }
+
+/// Gauge noise of σ counts reaches each channel as `σ·√(Σ_j M_ij²)/counts` (the
+/// calibration is linear): the measured spread of 20,000 samples at a constant load
+/// matches that closed form on every channel, and the shipped cells' σ gives a measured
+/// Mini45's 57 mN on Fz.
+#[test]
+fn gauge_noise_reaches_each_channel_through_the_calibration() {
+    let sigma = tools::mini45::MEASURED_GAUGE_NOISE_COUNTS;
+    let config = Mini45Config {
+        noise_counts: sigma,
+        seed: 11,
+        ..Mini45Config::default()
+    };
+    let (mut s, _) = session(config.clone(), |_| [3.0, -2.0, 10.0, 0.1, 0.05, -0.02]);
+    let n = 20_000u64;
+    let (mut sum, mut square) = ([0.0f64; 6], [0.0f64; 6]);
+    for k in 0..n {
+        let w = s.read_wrench().expect("no fault injected").to_array();
+        for i in 0..6 {
+            sum[i] += f64::from(w[i]);
+            square[i] += f64::from(w[i]).powi(2);
+        }
+        s.clock().advance_to((k + 1) * 1000);
+    }
+    for i in 0..6 {
+        let mean = sum[i] / n as f64;
+        let measured = (square[i] / n as f64 - mean * mean).sqrt();
+        let per_unit = if i < 3 {
+            config.counts_per_force
+        } else {
+            config.counts_per_torque
+        };
+        let row: f64 = config.calibration[i]
+            .iter()
+            .map(|m| f64::from(*m).powi(2))
+            .sum();
+        // Rounding each gauge to a count adds a uniform error of variance 1/12.
+        let expected = (sigma * sigma + 1.0 / 12.0).sqrt() * row.sqrt() / f64::from(per_unit);
+        // 20,000 samples: the spread of a standard deviation estimate is σ/√(2n) ≈ 0.5 %.
+        assert!(
+            (measured / expected - 1.0).abs() < 0.03,
+            "channel {i}: σ {measured} vs {expected}"
+        );
+        if i == 2 {
+            assert!((measured - 0.057).abs() < 0.003, "Fz σ {measured} N");
+        }
+    }
+}

@@ -212,6 +212,9 @@ pub struct CellConfig {
     pub gravity: f64,
     /// Integration substep, s (≤ 1e-4).
     pub substep: f64,
+    /// The virtual Mini45's gauge noise, σ in gauge counts (read by the trial's sensor,
+    /// not by the physics: the wrench it measures is the physics' plus this noise).
+    pub gauge_noise_counts: f64,
 }
 
 impl Default for CellConfig {
@@ -225,6 +228,7 @@ impl Default for CellConfig {
             peg_mass: 0.1,
             gravity: 9.81,
             substep: 5e-5,
+            gauge_noise_counts: 0.0,
         }
     }
 }

@@ -115,6 +115,55 @@ pub struct DemoOptions {
     pub cell_source: String,
     /// How far short of the insertion depth the true depth may end, m.
     pub depth_tolerance: f64,
+    /// The task's safety and jam settings, changed for a sweep (none by default).
+    pub task: TaskOverrides,
+}
+
+/// Changes to the task settings every controller runs with, for sweeping the assumed
+/// ones (docs/physics.md): the default changes nothing.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TaskOverrides {
+    /// Multiplies every controller's jam time (the time the depth may grow by less
+    /// than the jam progress before the trial ends as a jam).
+    pub jam_time_scale: f64,
+    /// Replaces the supervisor's tip force limit, N.
+    pub force_limit: Option<f32>,
+}
+
+impl Default for TaskOverrides {
+    fn default() -> Self {
+        Self {
+            jam_time_scale: 1.0,
+            force_limit: None,
+        }
+    }
+}
+
+impl TaskOverrides {
+    fn apply(&self, s: &mut InsertionSettings) {
+        s.jam_time *= self.jam_time_scale;
+        if let Some(limit) = self.force_limit {
+            s.supervisor.max_force = limit;
+        }
+    }
+
+    /// What the header says of them ("" when none).
+    fn text(&self) -> String {
+        let mut parts = Vec::new();
+        if self.jam_time_scale != 1.0 {
+            parts.push(format!("jam time ×{}", self.jam_time_scale));
+        }
+        if let Some(limit) = self.force_limit {
+            parts.push(format!("force limit {limit} N"));
+        }
+        match parts.is_empty() {
+            true => String::new(),
+            false => format!(
+                "Task changed from the paper's settings: {}.\n",
+                parts.join(", ")
+            ),
+        }
+    }
 }
 
 impl Default for DemoOptions {
@@ -135,6 +184,7 @@ impl Default for DemoOptions {
             cell: VirtualCell::compiled(default_robot()),
             cell_source: "compiled-in defaults (tools/cells/j519.toml)".into(),
             depth_tolerance: DEPTH_TOLERANCE,
+            task: TaskOverrides::default(),
         }
     }
 }
@@ -210,8 +260,13 @@ const FEEDS: [Feed; CONTROLLERS.len()] = [
 /// multiple of the nominal time, as `InsertionSettings::paper` sets for 10 mm/s), the
 /// scheduled feed (20 mm/s below the contact zone, so the speed limit
 /// goes to 30 mm/s), or the search.
-fn task_settings(index: usize, derived: FeedLaw) -> impl Fn(&mut InsertionSettings) + Sync {
+fn task_settings(
+    index: usize,
+    derived: FeedLaw,
+    task: TaskOverrides,
+) -> impl Fn(&mut InsertionSettings) + Sync {
     move |s: &mut InsertionSettings| {
+        task.apply(s);
         match FEEDS[index] {
             Feed::Paper => {}
             Feed::Derived => {
@@ -374,6 +429,7 @@ fn header(options: &DemoOptions, derived_feed: &FeedLaw) -> String {
     let g = &cell.physics.geometry;
     let mut md = String::new();
     let _ = writeln!(md, "Cell: {}.", options.cell_source);
+    md.push_str(&options.task.text());
     let paper = FeedLaw::default();
     let _ = writeln!(
         md,
@@ -592,6 +648,8 @@ fn json(rows: &[Row], sweeps: &[SweepPoint], options: &DemoOptions) -> serde_jso
         "demonstrations": options.demos, "misalignment": misalignment,
         "misalignment_draw": cell.draw.name(),
         "cell": options.cell_source, "robot": cell.robot.name(),
+        "jam_time_scale": options.task.jam_time_scale,
+        "force_limit_n": options.task.force_limit,
         "capture_range_mm": capture * 1e3,
         "success_true_depth_mm": (INSERTION_DEPTH - options.depth_tolerance) * 1e3,
         "insertion_depth_mm": INSERTION_DEPTH * 1e3,
@@ -855,7 +913,7 @@ fn run_table(models: &Models, options: &DemoOptions, bar: &ProgressBar) -> Resul
                 cell.physics,
                 cell.robot,
                 cell.draw,
-                &task_settings(k, models.derived_feed),
+                &task_settings(k, models.derived_feed, options.task),
                 &condition,
                 options.seed,
                 options.trials,
@@ -906,7 +964,7 @@ fn run_sweeps(
             cell,
             options.cell.robot,
             options.cell.draw,
-            &task_settings(CAPPED, models.derived_feed),
+            &task_settings(CAPPED, models.derived_feed, options.task),
             &options.cell.conditions[0],
             options.seed,
             options.sweep_trials,
@@ -1021,4 +1079,49 @@ pub fn run(options: &DemoOptions) -> Result<DemoReport, Error> {
         trial_time,
         files,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn paper_settings() -> InsertionSettings {
+        let start = nalgebra::Isometry3::identity();
+        InsertionSettings::paper(start, 0.06, 2e-3, &start)
+    }
+
+    #[test]
+    fn task_overrides_change_only_what_they_name_on_every_controller() {
+        let derived = FeedLaw {
+            feed_speed: 0.002,
+            ..FeedLaw::default()
+        };
+        for k in 0..CONTROLLERS.len() {
+            let (mut plain, mut changed) = (paper_settings(), paper_settings());
+            task_settings(k, derived, TaskOverrides::default())(&mut plain);
+            let task = TaskOverrides {
+                jam_time_scale: 3.0,
+                force_limit: Some(80.0),
+            };
+            task_settings(k, derived, task)(&mut changed);
+            assert_eq!(changed.jam_time, 3.0 * plain.jam_time, "controller {k}");
+            assert_eq!(changed.supervisor.max_force, 80.0);
+            assert_eq!(
+                plain.supervisor.max_force,
+                paper_settings().supervisor.max_force
+            );
+            assert_eq!(changed.timeout, plain.timeout);
+            assert_eq!(changed.feed, plain.feed);
+        }
+        assert_eq!(TaskOverrides::default().text(), "");
+        let text = TaskOverrides {
+            jam_time_scale: 3.0,
+            force_limit: Some(80.0),
+        }
+        .text();
+        assert!(
+            text.contains("jam time ×3") && text.contains("force limit 80 N"),
+            "{text}"
+        );
+    }
 }

@@ -7,7 +7,7 @@ use std::time::Duration;
 
 use clap::{Parser, ValueEnum};
 use tools::cell_file::VirtualCell;
-use tools::demo::{DemoOptions, run};
+use tools::demo::{DemoOptions, TaskOverrides, run};
 use tools::robot::RobotProfile;
 use tools::trials::MisalignmentDraw;
 
@@ -54,6 +54,13 @@ struct Args {
     /// How far short of the 20 mm insertion depth the true depth may end in a success, mm.
     #[arg(long, default_value_t = DemoOptions::default().depth_tolerance * 1e3)]
     depth_tolerance_mm: f64,
+    /// Multiplies every controller's jam time (a sweep of the assumed jam window;
+    /// docs/physics.md).
+    #[arg(long, default_value_t = 1.0)]
+    jam_time_scale: f64,
+    /// Replaces the supervisor's 40 N tip force limit, N (a sweep of the assumed limit).
+    #[arg(long)]
+    force_limit_n: Option<f32>,
     /// Output folder.
     #[arg(long, default_value = "out/demo")]
     out: PathBuf,
@@ -118,6 +125,17 @@ fn main() -> ExitCode {
         );
         return ExitCode::from(2);
     }
+    if !(a.jam_time_scale.is_finite() && a.jam_time_scale > 0.0) {
+        eprintln!(
+            "pegctl demo: --jam-time-scale must be positive, got {}",
+            a.jam_time_scale
+        );
+        return ExitCode::from(2);
+    }
+    if let Some(f) = a.force_limit_n.filter(|f| !(f.is_finite() && *f > 0.0)) {
+        eprintln!("pegctl demo: --force-limit-n must be positive, got {f}");
+        return ExitCode::from(2);
+    }
     let (cell, cell_source) = match cell(&a) {
         Ok(c) => c,
         Err(e) => {
@@ -136,6 +154,10 @@ fn main() -> ExitCode {
         cell,
         cell_source,
         depth_tolerance: a.depth_tolerance_mm * 1e-3,
+        task: TaskOverrides {
+            jam_time_scale: a.jam_time_scale,
+            force_limit: a.force_limit_n,
+        },
         ..DemoOptions::default()
     };
     match run(&options) {

@@ -3,10 +3,12 @@
 //! Stream Motion trial around them ([`trial`]); for a real cell, its configuration file
 //! ([`config`]), the 1 kHz sensor poller ([`poller`]), real-time scheduling
 //! ([`realtime`]), the stop on SIGINT/SIGTERM
-//! ([`interrupt`]) and `pegctl run` itself ([`run`]).
+//! ([`interrupt`]), supervised moves outside a trial ([`guarded`]) and `pegctl run`
+//! itself ([`run`]).
 //! docs/controller.md says how it works.
 
 pub mod config;
+pub mod guarded;
 pub mod insertion;
 pub mod interrupt;
 pub mod poller;

@@ -22,14 +22,14 @@ use shared::gmr::CellGmr;
 use socketcan::CanSocket;
 
 use super::config::RunConfig;
+use super::guarded::Guarded;
 use super::insertion::{Insertion, InsertionSettings, Outcome};
 use super::poller::{PERIOD, Poller};
-use super::supervisor::{SensorFault, SetupError, StopReason, Supervisor};
-use super::trial::{SampleSource, TrialReport, drain, run_trial};
+use super::supervisor::{SensorFault, SetupError, StopReason};
+use super::trial::{SampleSource, TrialReport, run_trial};
 use crate::model::{ModelError, ModelFile};
 use crate::sensor::{BiasFile, SensorError, SystemClock};
-use crate::stream_motion::profile::{Bounds, LinearMove};
-use crate::stream_motion::{Client, RobotFault, Target, wire};
+use crate::stream_motion::{Client, RobotFault};
 
 /// What the command line adds to the file.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -356,8 +356,8 @@ fn retract(
     settings: &InsertionSettings,
     start: &Isometry3<f64>,
 ) -> Result<f64, StopReason> {
-    let status = client.start().map_err(StopReason::Robot)?;
-    let here = wire::pose_from_wire(&status.cartesian);
+    let mut guarded = Guarded::start(client, sensor, settings)?;
+    let here = guarded.reported();
     let tip_in_flange = settings.tip_in_flange();
     let (tip, start_tip) = (here * tip_in_flange, start * tip_in_flange);
     // The tip's z points up the peg; the insertion went down the start tip's z.
@@ -365,53 +365,14 @@ fn retract(
         .dot(&(start_tip.rotation * Vector3::z()))
         .max(0.0);
     let out_of_hole = Translation3::from(tip.rotation * Vector3::z() * rise) * here;
-    let l = &settings.limits;
-    let linear = Bounds {
-        speed: f64::from(l.linear_speed),
-        acceleration: f64::from(l.linear_accel),
-        jerk: settings.jerk.0,
+    let mut poses = guarded.line(&here, &out_of_hole);
+    poses.extend(guarded.line(&out_of_hole, start));
+    let Some((last, before)) = poses.split_last() else {
+        return guarded.finish(&here).map(|()| 0.0);
     };
-    let angular = Bounds {
-        speed: f64::from(l.angular_speed),
-        acceleration: f64::from(l.angular_accel),
-        jerk: settings.jerk.1,
-    };
-    let dt = settings.cycle;
-    let poses: Vec<Isometry3<f64>> = [(here, out_of_hole), (out_of_hole, *start)]
-        .into_iter()
-        .flat_map(|(from, to)| {
-            let line = LinearMove::new(from, to, linear, angular);
-            let cycles = (line.duration() / dt).ceil().max(1.0) as usize;
-            (1..=cycles).map(move |k| line.at(k as f64 * dt))
-        })
-        .collect();
-    let supervisor = Supervisor::new(settings.supervisor);
-    for (k, pose) in poses.iter().enumerate() {
-        if let Some(signal) = super::interrupt::requested() {
-            let _ = client.stop();
-            return Err(StopReason::Interrupted(signal));
-        }
-        let checked = supervisor
-            .sample(&sensor.newest())
-            .and_then(|w| {
-                let at_tip = settings.sensor_to_tip.wrench(&w);
-                supervisor.load(&at_tip.force, &at_tip.torque)
-            })
-            .and_then(|()| supervisor.setpoint(pose));
-        if let Err(reason) = checked {
-            let _ = client.stop();
-            return Err(reason);
-        }
-        let last = k + 1 == poses.len();
-        client
-            .send(Target::Cartesian(*pose), last)
-            .map_err(StopReason::Robot)?;
-        if !last {
-            client.next_status().map_err(StopReason::Robot)?;
-        }
-    }
-    drain(client)?;
-    Ok(poses.len() as f64 * dt)
+    guarded.follow(before, |_| {})?;
+    guarded.finish(last)?;
+    Ok(poses.len() as f64 * settings.cycle)
 }
 
 /// `check_model`, then `run_trials` on `sensor`.

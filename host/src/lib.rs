@@ -9,6 +9,7 @@
 pub mod controller;
 pub mod delay_check;
 pub mod hdd;
+pub mod identify;
 pub mod learn;
 pub mod loop_settings;
 pub mod model;

@@ -43,17 +43,29 @@ pub struct VirtualCell {
     pub sensor: PollOnDemand<LoopbackBus, SimClock>,
 }
 
+/// The virtual cell on the soft mount.
 pub fn virtual_cell() -> VirtualCell {
-    let physics = CellConfig {
+    virtual_cell_with(CellConfig {
         joint: JointParams::soft(),
         ..CellConfig::default()
-    };
+    })
+}
+
+/// Where the hole is for a robot whose flange is at `home`: its top face
+/// [`APPROACH_MM`] below the tip of a peg `peg_length` m long, 0.3 mm off the peg's
+/// axis (the chamfer catches the tip, the law centres it).
+pub fn layout(home: &Isometry3<f64>, peg_length: f64) -> Layout {
+    let mut layout = Layout::below(home, SENSOR_MM * 1e-3, peg_length, APPROACH_MM * 1e-3);
+    layout.hole_in_world *= Translation3::new(0.3e-3, 0.0, 0.0);
+    layout
+}
+
+/// The virtual cell with `physics` (its drive a position servo, as Stream Motion's).
+pub fn virtual_cell_with(physics: CellConfig) -> VirtualCell {
     let peg_length = physics.geometry.peg_length;
     let mut robot = VirtualFanuc::new(Config::default());
     let home = robot.flange();
-    let mut layout = Layout::below(&home, SENSOR_MM * 1e-3, peg_length, APPROACH_MM * 1e-3);
-    // The hole 0.3 mm off the peg's axis: the chamfer catches the tip, the law centres it.
-    layout.hole_in_world *= Translation3::new(0.3e-3, 0.0, 0.0);
+    let layout = layout(&home, peg_length);
     let cycle = robot.config().cycle.as_secs_f64();
     let mut hook = PhysicsHook::new(physics, layout, &home, cycle);
     hook.settle(0.2);
@@ -66,7 +78,11 @@ pub fn virtual_cell() -> VirtualCell {
     )
     .expect("the virtual FANUC binds loopback");
     let clock = SimClock::default();
-    let mini45 = VirtualMini45::new(Mini45Config::default(), Box::new(load)).expect("calibration");
+    let gauges = Mini45Config {
+        noise_counts: physics.gauge_noise_counts,
+        ..Mini45Config::default()
+    };
+    let mini45 = VirtualMini45::new(gauges, Box::new(load)).expect("calibration");
     let base_id = mini45.config().base_id;
     let mut session = Session::open(
         LoopbackBus::new(mini45, clock.clone()),

@@ -10,6 +10,7 @@ use clap::{Parser, Subcommand};
 mod demo;
 mod export;
 mod hdd;
+mod identify;
 mod learn;
 mod model;
 mod record;
@@ -59,6 +60,17 @@ enum Command {
         #[arg(long)]
         allow_unstable: bool,
     },
+    /// Measures on the cell what the delay-aware check assumes (beyond the paper): a slow
+    /// press on the top face (the axial stiffness) and a small step (the setpoint-to-force
+    /// delay and the servo's bandwidth), per the cell file's `[identify]` table.
+    Identify {
+        /// The cell's configuration (host/examples/cell.toml).
+        #[arg(long)]
+        config: PathBuf,
+        /// Write the measured values into the file's `[delay]` table.
+        #[arg(long)]
+        write: bool,
+    },
     /// The whole teach-and-insert pipeline in the virtual cell, no hardware: runs
     /// `pegctl-demo` (from the `tools` package, installed beside `pegctl`) with these
     /// arguments; `pegctl demo --help` shows its options.
@@ -89,6 +101,7 @@ pub fn run(cli: Cli) -> CliResult {
             trials,
             allow_unstable,
         } => run::run(&config, trials, allow_unstable),
+        Command::Identify { config, write } => identify::run(&config, write),
         Command::Sensor { bus, command } => sensor::sensor(&bus, command),
         Command::Demo { args } => demo::run(&args),
     }

@@ -68,6 +68,32 @@ pub struct RunConfig {
     /// `[realtime]`: the loops' scheduling; optional (`RealtimeSettings::default`).
     #[serde(default)]
     pub realtime: Option<RealtimeConfig>,
+    /// `[identify]`: how `pegctl identify` presses and steps; optional (only that
+    /// command needs it).
+    #[serde(default)]
+    pub identify: Option<IdentifyConfig>,
+}
+
+/// `[identify]`: `pegctl identify`'s press on the top face and its step
+/// (`crate::identify`).
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct IdentifyConfig {
+    /// Where to press, from the start pose in the start tip's x and y, mm: on the top
+    /// face, clear of the hole and its chamfer.
+    pub press_offset_mm: [f64; 2],
+    /// The slow press starts this far above where the face should be, mm.
+    pub press_from_mm: f64,
+    /// The press's speed, mm/s.
+    pub press_speed_mm_s: f64,
+    /// The press gives up this far below where the face should be, mm.
+    pub max_overtravel_mm: f64,
+    /// The press stops at this axial force, N.
+    pub force_limit_n: f64,
+    /// The step unloads about this much, N.
+    pub step_force_n: f64,
+    /// Held before and after the step, s.
+    pub dwell_s: f64,
 }
 
 /// `[realtime]`: `SCHED_FIFO` for the control loop and the poller, memory locked, CPU
@@ -556,6 +582,46 @@ impl RunConfig {
                 format!("must be 0 (off) or 1–98, got {}", rt.priority),
             );
         }
+        if let Some(id) = &self.identify {
+            c.all_finite("identify.press_offset_mm", &id.press_offset_mm);
+            for (key, x) in [
+                ("identify.press_from_mm", id.press_from_mm),
+                ("identify.press_speed_mm_s", id.press_speed_mm_s),
+                ("identify.max_overtravel_mm", id.max_overtravel_mm),
+                ("identify.force_limit_n", id.force_limit_n),
+                ("identify.step_force_n", id.step_force_n),
+                ("identify.dwell_s", id.dwell_s),
+            ] {
+                c.positive(key, x);
+            }
+            if id.press_from_mm > self.task.approach_mm {
+                c.fail(
+                    "identify.press_from_mm",
+                    format!(
+                        "must not be above task.approach_mm ({} mm): the press starts below the start pose, got {}",
+                        self.task.approach_mm, id.press_from_mm
+                    ),
+                );
+            }
+            if id.force_limit_n >= self.supervisor.max_force_n {
+                c.fail(
+                    "identify.force_limit_n",
+                    format!(
+                        "must be below supervisor.max_force_n ({} N), got {}",
+                        self.supervisor.max_force_n, id.force_limit_n
+                    ),
+                );
+            }
+            if id.step_force_n >= id.force_limit_n {
+                c.fail(
+                    "identify.step_force_n",
+                    format!(
+                        "must be below identify.force_limit_n ({} N): the step unloads part of the press, got {}",
+                        id.force_limit_n, id.step_force_n
+                    ),
+                );
+            }
+        }
         if let Some(st) = &self.stability {
             c.positive("stability.kd_linear", st.kd_linear);
             c.positive("stability.kd_angular", st.kd_angular);
@@ -666,6 +732,21 @@ impl RunConfig {
             Some(d) => Ok(d),
             None => crate::loop_settings::LoopSettings::j519(self.robot.cycle_ms),
         }
+    }
+
+    /// `[identify]`, SI, if the file has it.
+    pub fn identify_settings(&self) -> Option<crate::identify::IdentifySettings> {
+        self.identify
+            .as_ref()
+            .map(|i| crate::identify::IdentifySettings {
+                press_offset: i.press_offset_mm.map(|x| x * 1e-3),
+                press_from: i.press_from_mm * 1e-3,
+                press_speed: i.press_speed_mm_s * 1e-3,
+                max_overtravel: i.max_overtravel_mm * 1e-3,
+                force_limit: i.force_limit_n,
+                step_force: i.step_force_n,
+                dwell: i.dwell_s,
+            })
     }
 
     /// The loop model Theorem 1 is checked against: `[stability]`, else the defaults.
@@ -830,7 +911,7 @@ mod tests {
         let on = EXAMPLE
             .lines()
             .skip_while(|l| !l.starts_with("# [schedule]"))
-            .take_while(|l| !l.starts_with("# [delay]"))
+            .take_while(|l| !l.starts_with("# [identify]"))
             .map(|l| l.strip_prefix("# ").unwrap_or(l))
             .collect::<Vec<_>>()
             .join("\n");
@@ -993,5 +1074,50 @@ mod tests {
             with_bias.sensor.bias_file.as_deref(),
             Some(Path::new("/cell/bias.json"))
         );
+    }
+
+    #[test]
+    fn the_identify_table_parses_and_its_limits_are_checked_against_the_task() {
+        assert_eq!(parse(EXAMPLE).expect("valid").identify_settings(), None);
+        let table = EXAMPLE
+            .lines()
+            .skip_while(|l| !l.starts_with("# [identify]"))
+            .take_while(|l| !l.starts_with("# [delay]"))
+            .map(|l| l.strip_prefix("# ").unwrap_or(l))
+            .collect::<Vec<_>>()
+            .join("\n");
+        let with = format!("{EXAMPLE}\n{table}");
+        let id = parse(&with)
+            .expect("valid")
+            .identify_settings()
+            .expect("[identify]");
+        assert_eq!(id.press_offset, [0.03, 0.0]);
+        assert!((id.press_speed - 5e-5).abs() < 1e-12 && id.force_limit == 10.0);
+        for (from, to, key) in [
+            (
+                "press_from_mm = 0.5",
+                "press_from_mm = 3.0",
+                "identify.press_from_mm",
+            ),
+            (
+                "force_limit_n = 10.0",
+                "force_limit_n = 45.0",
+                "identify.force_limit_n",
+            ),
+            (
+                "step_force_n = 3.0",
+                "step_force_n = 12.0",
+                "identify.step_force_n",
+            ),
+            ("dwell_s = 0.4", "dwell_s = -1.0", "identify.dwell_s"),
+            (
+                "press_offset_mm = [30.0, 0.0]",
+                "press_offset_mm = [nan, 0.0]",
+                "identify.press_offset_mm",
+            ),
+        ] {
+            let bad = with.replace(from, to);
+            assert!(error(&bad).contains(key), "{key}: {}", error(&bad));
+        }
     }
 }

@@ -35,6 +35,7 @@ pub struct Guarded<'a> {
     settings: &'a InsertionSettings,
     supervisor: Supervisor,
     reported: Isometry3<f64>,
+    sent: Isometry3<f64>,
 }
 
 impl<'a> Guarded<'a> {
@@ -45,18 +46,26 @@ impl<'a> Guarded<'a> {
         settings: &'a InsertionSettings,
     ) -> Result<Self, StopReason> {
         let status = client.start().map_err(StopReason::Robot)?;
+        let reported = wire::pose_from_wire(&status.cartesian);
         Ok(Self {
             client,
             sensor,
             settings,
             supervisor: Supervisor::new(settings.supervisor),
-            reported: wire::pose_from_wire(&status.cartesian),
+            reported,
+            sent: reported,
         })
     }
 
     /// The flange pose in the newest status.
     pub fn reported(&self) -> Isometry3<f64> {
         self.reported
+    }
+
+    /// The last setpoint sent (at the start: the reported pose), where the next move
+    /// must begin: the robot reports its buffer's commands a few cycles late.
+    pub fn sent(&self) -> Isometry3<f64> {
+        self.sent
     }
 
     /// The task settings it moves with (tip transform, limits, cycle).
@@ -76,6 +85,7 @@ impl<'a> Guarded<'a> {
             self.client
                 .send(Target::Cartesian(*setpoint), last)
                 .map_err(StopReason::Robot)?;
+            self.sent = *setpoint;
             if !last {
                 let status = self.client.next_status().map_err(StopReason::Robot)?;
                 self.reported = wire::pose_from_wire(&status.cartesian);
@@ -135,6 +145,11 @@ impl<'a> Guarded<'a> {
             seen(&self.step(pose, false)?);
         }
         Ok(())
+    }
+
+    /// Ends the session with the stop packet, having sent nothing (or nothing more).
+    pub fn abandon(self) {
+        let _ = self.client.stop();
     }
 
     /// Holds `pose` as the last command and lets the robot finish its buffer; the

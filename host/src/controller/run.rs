@@ -283,17 +283,7 @@ pub fn run_trials(
             path: taken.display().to_string(),
         });
     }
-    let address = || config.robot.address.to_string();
-    let mut client = Client::bind(config.client_config()).map_err(|source| RunError::Bind {
-        address: address(),
-        source,
-    })?;
-    client
-        .fetch_limits()
-        .map_err(|source| RunError::LimitTables {
-            address: address(),
-            source,
-        })?;
+    let mut client = connect(config)?;
     let mut summary = RunSummary::default();
     let mut home = None;
     let start_pose = config.start_pose();
@@ -344,6 +334,23 @@ pub fn run_trials(
         }
     }
     Ok(summary)
+}
+
+/// Binds the Stream Motion client to the configured robot and fetches its limit tables
+/// (the client checks every command against them).
+pub fn connect(config: &RunConfig) -> Result<Client, RunError> {
+    let address = || config.robot.address.to_string();
+    let mut client = Client::bind(config.client_config()).map_err(|source| RunError::Bind {
+        address: address(),
+        source,
+    })?;
+    client
+        .fetch_limits()
+        .map_err(|source| RunError::LimitTables {
+            address: address(),
+            source,
+        })?;
+    Ok(client)
 }
 
 /// Back to `start` (trial 1's start flange pose) after a trial that did not abort: out

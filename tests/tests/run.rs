@@ -127,6 +127,16 @@ fn between_trials_the_peg_is_retracted_to_the_start_pose() {
     for n in [1, 2] {
         assert!(dir.join("trials").join(format!("trial-{n}.log")).exists());
     }
+    // The run's timing counts every commanded cycle of both trials; in lock-step no
+    // sample is older than the sensor's timeout.
+    let timing = summary.timing().expect("trials ran");
+    assert_eq!(timing.cycles(), a.cycles + b.cycles, "{out}");
+    assert!(timing.percentile(0.5) <= timing.max_us());
+    assert!(timing.oldest_sample_us() <= 2_000, "{out}");
+    assert!(
+        out.contains("cycle latency (status → command): p50"),
+        "{out}"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
 

@@ -17,6 +17,7 @@ pub mod run;
 pub mod search;
 pub mod sensor;
 pub mod supervisor;
+pub mod timing;
 pub mod trial;
 
 pub use insertion::{
@@ -29,6 +30,7 @@ pub use supervisor::{
     LawError, PollError, SensorFault, SensorSample, SetupError, StartPose, StartPoseError,
     StopReason, Supervisor, SupervisorLimits,
 };
+pub use timing::CycleTiming;
 pub use trial::{
     Motion, Reported, SampleSource, TrialLogError, TrialReport, run_trial, run_trial_on,
 };

@@ -26,6 +26,7 @@ use super::guarded::Guarded;
 use super::insertion::{Insertion, InsertionSettings, Outcome};
 use super::poller::{PERIOD, Poller};
 use super::supervisor::{SensorFault, SetupError, StopReason};
+use super::timing::CycleTiming;
 use super::trial::{SampleSource, TrialReport, run_trial};
 use crate::model::{ModelError, ModelFile};
 use crate::sensor::{BiasFile, SensorError, SystemClock};
@@ -144,6 +145,16 @@ impl RunSummary {
                 .trials
                 .iter()
                 .any(|t| matches!(t.outcome, Outcome::Abort(_)))
+    }
+
+    /// Every trial's cycle timing together (`None` before any trial ran).
+    pub fn timing(&self) -> Option<CycleTiming> {
+        let (first, rest) = self.trials.split_first()?;
+        let mut all = first.timing.clone();
+        for t in rest {
+            all.merge(&t.timing);
+        }
+        Some(all)
     }
 
     /// The signal that stopped the run, if one did (a trial or a retract).
@@ -332,6 +343,9 @@ pub fn run_trials(
             }
             break;
         }
+    }
+    if let Some(timing) = summary.timing() {
+        writeln!(out, "{}", timing.summary())?;
     }
     Ok(summary)
 }

@@ -14,6 +14,7 @@
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
+use std::time::Instant;
 
 use nalgebra::Isometry3;
 use shared::ati::Status as AtiStatus;
@@ -21,6 +22,7 @@ use shared::link::{Reading, Sample};
 
 use super::insertion::{ContactStats, CycleRecord, Insertion, Outcome, Step};
 use super::supervisor::{SensorFault, SensorSample, SetupError, StopReason};
+use super::timing::CycleTiming;
 use crate::record::{Durability, Header, LogError, LogWriter, Placement, Record};
 use crate::stream_motion::{Client, State, Target, wire};
 
@@ -62,6 +64,8 @@ pub struct TrialReport {
     pub trace: Vec<CycleRecord>,
     /// A log record that could not be written (the trial itself went on).
     pub log_error: Option<TrialLogError>,
+    /// How promptly each status was answered, and the oldest sample used.
+    pub timing: CycleTiming,
 }
 
 /// The trial log: the same format as a demonstration's.
@@ -258,6 +262,7 @@ pub fn run_trial_on(
         contact: ContactStats::default(),
         trace: Vec::new(),
         log_error: None,
+        timing: CycleTiming::new(0.0),
     };
     if let Some(signal) = super::interrupt::requested() {
         return not_started(StopReason::Interrupted(signal));
@@ -276,6 +281,8 @@ pub fn run_trial_on(
     let mut trial_log = TrialLog::create(log, name, &insertion);
     let mut trace = Vec::new();
     let mut cycles = 0u64;
+    let mut timing = CycleTiming::new(insertion.settings().cycle);
+    let mut status_at = Instant::now();
     let outcome = loop {
         // A stop asked for from outside: the robot stopped, the log finished with why.
         if let Some(signal) = super::interrupt::requested() {
@@ -293,6 +300,8 @@ pub fn run_trial_on(
                 if let Err(reason) = robot.send(&flange) {
                     break Outcome::Abort(reason);
                 }
+                let age = sample.as_ref().ok().map(|s| s.age_us);
+                timing.record(status_at.elapsed().as_micros() as u64, age);
                 cycles += 1;
             }
             Step::Done(Outcome::Abort(reason)) => {
@@ -310,6 +319,7 @@ pub fn run_trial_on(
             Ok(r) => reported = r,
             Err(reason) => break Outcome::Abort(reason),
         }
+        status_at = Instant::now();
     };
     let summary = match &outcome {
         Outcome::Abort(reason) => format!("abort: {reason}"),
@@ -329,6 +339,7 @@ pub fn run_trial_on(
         contact: *insertion.stats(),
         trace,
         log_error,
+        timing,
     }
 }
 

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Runs the integration tests that need a real SocketCAN interface (tests/tests/vcan.rs)
-# on vcan0, with can-utils beside them:
+# on vcan0, with can-utils, `pegctl` and `cellsim` beside them:
 #   - directly, where the kernel has vcan (a developer's Linux box: `modprobe vcan`);
 #   - otherwise inside a throwaway qemu VM (software emulation, TCG) booting Debian's
 #     stock kernel, which has vcan, from an initramfs holding busybox, the four CAN
@@ -22,6 +22,10 @@ for line in sys.stdin:
     if m.get("reason") == "compiler-artifact" and m["target"]["name"] == "vcan" and m.get("executable"):
         print(m["executable"])') || true
 [ -n "$bin" ] && [ -x "$bin" ] || fail "could not build the vcan test binary"
+# The deployment test runs `pegctl run` against `cellsim` in separate processes, built
+# as they are deployed (release).
+cargo build --release -q -p host --bin pegctl -p tools --bin cellsim || fail "could not build pegctl and cellsim"
+export PEGCTL=$PWD/target/release/pegctl CELLSIM=$PWD/target/release/cellsim
 args=(--include-ignored --test-threads=1 --show-output)
 
 # 1. A kernel with vcan: run directly.
@@ -77,6 +81,8 @@ copy_with_libs() {
     done
 }
 copy_with_libs "$bin" "$root/work/vcan-tests"
+copy_with_libs "$PEGCTL" "$root/work/pegctl"
+copy_with_libs "$CELLSIM" "$root/work/cellsim"
 for tool in cansend candump; do copy_with_libs "$(command -v $tool)" "$root/bin/$tool"; done
 cat > "$root/init" <<EOF
 #!/bin/busybox sh
@@ -84,8 +90,9 @@ cat > "$root/init" <<EOF
 export PATH=/bin
 mount -t proc proc /proc; mount -t sysfs sys /sys; mount -t devtmpfs dev /dev
 for m in can-dev vcan can can-raw; do insmod /lib/modules/\$m.ko || echo "insmod \$m failed"; done
+ip link set lo up
 ip link add dev vcan0 type vcan && ip link set vcan0 up
-cd /work && ./vcan-tests ${args[*]}
+cd /work && PEGCTL=/work/pegctl CELLSIM=/work/cellsim ./vcan-tests ${args[*]}
 echo "VCAN-TESTS-EXIT=\$?"
 poweroff -f
 EOF

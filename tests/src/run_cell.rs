@@ -102,7 +102,13 @@ pub fn virtual_cell_with(physics: CellConfig) -> VirtualCell {
 
 /// A cell configuration for `cell`, written as an engineer would (relative paths).
 pub fn config_text(cell: &VirtualCell) -> String {
-    let p = cell.home.translation.vector * 1e3;
+    config_text_for(cell.server.local_addr(), &cell.home, cell.peg_length_mm)
+}
+
+/// The same for a robot at `address` whose flange starts at `home`, with a peg
+/// `peg_length_mm` long (a virtual cell in another process: `cellsim`).
+pub fn config_text_for(address: SocketAddr, home: &Isometry3<f64>, peg_length_mm: f64) -> String {
+    let p = home.translation.vector * 1e3;
     let (lo, hi) = (p.map(|x| x - 100.0), p.map(|x| x + 100.0));
     format!(
         r#"
@@ -178,8 +184,7 @@ gain_margin = 2.0
         hi.x,
         hi.y,
         hi.z,
-        address = cell.server.local_addr(),
-        length = cell.peg_length_mm,
+        length = peg_length_mm,
     )
 }
 

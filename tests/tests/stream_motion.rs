@@ -366,6 +366,63 @@ fn client_stops_cleanly_on_lost_late_duplicated_out_of_order_or_stopped_statuses
     }
 }
 
+/// Found running `pegctl run` against `cellsim` in real time: the statuses a robot sent
+/// before it took the last session's stop (not ready, the motion finished) were still
+/// queued when the next session started, and the first of them was taken as the new
+/// session's first status (the retract then stopped as "robot stopped"). A new session
+/// drops what is queued before it sends its start.
+#[test]
+fn a_new_session_does_not_take_the_last_sessions_queued_statuses() {
+    let robot = Peer::new();
+    let mut c = Client::bind(ClientConfig {
+        robot: robot.addr(),
+        local: loopback(),
+        reply_timeout: Duration::from_secs(5),
+        ..ClientConfig::default()
+    })
+    .expect("client");
+    let client = c.local_addr().expect("bound");
+    for seq in 570..573 {
+        robot.send_to_client(FromRobot::Status(status(seq, false)), client);
+    }
+    std::thread::sleep(Duration::from_millis(50));
+    let fake = std::thread::spawn(move || {
+        let (start, from) = robot.recv_as_robot();
+        assert_eq!(start, ToRobot::Start);
+        // One more sent before the robot took the stop, arriving after the start.
+        robot.send_to_client(FromRobot::Status(status(573, false)), from);
+        robot.send_to_client(FromRobot::Status(status(1, true)), from);
+        robot
+    });
+    let first = c.start().expect("the new session's first status");
+    let robot = fake.join().expect("fake robot");
+    assert_eq!(first.seq, 1);
+    assert_eq!(c.state(), State::Streaming);
+    assert_eq!(
+        c.stats().unexpected,
+        4,
+        "the stale statuses were dropped and counted"
+    );
+
+    // A robot that answers a start only with not-ready statuses has refused it.
+    let mut c = Client::bind(ClientConfig {
+        robot: robot.addr(),
+        local: loopback(),
+        reply_timeout: Duration::from_millis(600),
+        ..ClientConfig::default()
+    })
+    .expect("client");
+    let fake = std::thread::spawn(move || {
+        for _ in 0..3 {
+            let (start, from) = robot.recv_as_robot();
+            assert_eq!(start, ToRobot::Start);
+            robot.send_to_client(FromRobot::Status(status(1, false)), from);
+        }
+    });
+    assert_eq!(c.start(), Err(RobotFault::RobotStopped { seq: 1 }));
+    fake.join().expect("fake robot");
+}
+
 /// The next status in `fanuc_ucl`'s control loop. In 2.0.2 a wait can wake to nothing (the
 /// waiter is woken before the status is queued) or miss its wake-up altogether, and in a
 /// control loop a status answered late is a cycle lost for good: so wait in short slices.

@@ -420,3 +420,262 @@ fn the_driver_reads_frames_injected_by_cansend() {
     stop.store(true, Ordering::SeqCst);
     let _ = watcher.join();
 }
+
+/// A binary the deployment test runs: `$var` (the VM runner copies them in and says
+/// where), else beside this test's own binary's folder (`target/debug`).
+fn binary(name: &str, var: &str) -> std::path::PathBuf {
+    if let Some(path) = std::env::var_os(var) {
+        return path.into();
+    }
+    let exe = std::env::current_exe().expect("the test binary's path");
+    let debug = exe
+        .parent()
+        .and_then(|deps| deps.parent())
+        .expect("target/debug");
+    debug.join(name)
+}
+
+/// What one `pegctl run` printed, and how it exited.
+struct RunOutput {
+    success: bool,
+    stdout: String,
+    stderr: String,
+}
+
+fn pegctl_run(config: &std::path::Path, trials: u32) -> RunOutput {
+    let out = Command::new(binary("pegctl", "PEGCTL"))
+        .args(["run", "--config"])
+        .arg(config)
+        .args(["--trials", &trials.to_string()])
+        .output()
+        .expect("pegctl runs");
+    RunOutput {
+        success: out.status.success(),
+        stdout: String::from_utf8_lossy(&out.stdout).into_owned(),
+        stderr: String::from_utf8_lossy(&out.stderr).into_owned(),
+    }
+}
+
+/// The cycle-latency line's figures: p50, p99, max (µs), late cycles, oldest sample (µs).
+fn latency_figures(stdout: &str) -> Option<[u64; 5]> {
+    let line = stdout.lines().find(|l| l.starts_with("cycle latency"))?;
+    let numbers: Vec<u64> = line
+        .split(|c: char| !c.is_ascii_digit())
+        .filter(|s| !s.is_empty())
+        .filter_map(|s| s.parse().ok())
+        .collect();
+    // p50 N µs, p99: "99" then N, max N, over N cycles, N late, one N µs cycle, sample N
+    match numbers.as_slice() {
+        [_, p50, _, p99, max, _cycles, late, _cycle, oldest] => {
+            Some([*p50, *p99, *max, *late, *oldest])
+        }
+        _ => None,
+    }
+}
+
+/// The deployment topology (issue 17): `pegctl run` in one process; `cellsim --clock
+/// real-time --can vcan0` in another (the virtual FANUC with the physics, the virtual
+/// Mini45 loaded by the physics on vcan0); wall-clock time, real UDP, real SocketCAN.
+/// Three trials with the retract between them, quiet and then with every CPU kept busy
+/// beside it by normal-priority threads; every trial log reads back complete. Quiet,
+/// every trial must succeed; loaded, a trial may instead stop on a late status or a
+/// stale sample, but then the run must say so and the robot must have stopped itself.
+/// `cellsim` has CPU 1 to itself, as a separate machine; `pegctl` runs on CPU 0 at its
+/// `[realtime]` SCHED_FIFO 80/81 (root in the VM), and the load (two busy threads,
+/// normal priority) is on CPU 0 beside it: the cell PC's own CPU, loaded. (Under
+/// SCHED_FIFO the virtual cell's physics, which takes most of a cycle on an emulated
+/// CPU, starved the kernel's softirq thread and with it the loopback delivery of its
+/// statuses.)
+#[test]
+#[ignore = "needs vcan0: run by tools/vcan-tests.sh"]
+fn pegctl_run_against_cellsim_over_vcan_and_udp_in_real_time_quiet_and_loaded() {
+    use integration::run_cell::{config_text_for, damper};
+    let dir = std::env::temp_dir().join(format!("deployment-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    // The shipped j519 cell on a compliant wrist (the in-process run tests' soft mount,
+    // 2 kN/m lateral, 20 kN/m axial, 300 N·m/rad), so that three trials at the
+    // configured 5 mm/s take seconds, not minutes.
+    let mut cell = String::new();
+    for line in include_str!("../../tools/cells/j519.toml").lines() {
+        let key = line.split('=').next().unwrap_or("").trim();
+        cell += &match key {
+            "lateral_n_m" => "lateral_n_m = 2000.0".to_string(),
+            "axial_n_m" => "axial_n_m = 20000.0".to_string(),
+            "tilt_nm_rad" | "twist_nm_rad" => format!("{key} = 300.0"),
+            // The physics must keep up with wall time on an emulated CPU: the longest
+            // substep the cell file accepts.
+            "substep_us" => "substep_us = 100.0".to_string(),
+            _ => line.to_string(),
+        };
+        cell.push('\n');
+    }
+    let cell_path = dir.join("cellsim.toml");
+    std::fs::write(&cell_path, cell).expect("written");
+    let address: std::net::SocketAddr = "127.0.0.1:60015".parse().expect("an address");
+    // Under software emulation (qemu TCG, a CPU 10–50× slower than the cell PC's) the
+    // status-to-command latency reaches tens of ms a few times a minute: both ends
+    // buffer 8 commands (64 ms) instead of 3, and the file's [delay] says so (8 × 8 ms
+    // + the servo's 16 ms), with the feed slowed to 5 mm/s to stay inside it. The status
+    // deadline (500 ms), the sensor's (100 ms, and samples up to 100 ms old) are widened
+    // and the Mini45 polled every 4 ms: at 1 kHz its CAN round trips alone take an
+    // emulated CPU. A cell PC keeps the defaults.
+    const DEPTH: usize = 8;
+
+    let home = tools::virtual_fanuc::VirtualFanuc::new(Default::default()).flange();
+    host::model::ModelFile::new("deployment damper", vec![damper(2.0)])
+        .save(&dir.join("model.json"))
+        .expect("model written");
+    let config = |logs: &str| {
+        let text = config_text_for(address, &home, 60.0)
+            .replace("start_depth = 3", &format!("start_depth = {DEPTH}"))
+            .replace(
+                "transport_delay_ms = 40.0",
+                &format!("transport_delay_ms = {}", DEPTH * 8 + 16),
+            )
+            .replace("speed_mm_s = 8.0", "speed_mm_s = 5.0")
+            .replace(
+                "status_timeout_ms = 2000.0   # lock-step: a status comes once the physics has run",
+                "status_timeout_ms = 500.0   # qemu TCG",
+            )
+            .replace(
+                "interface = \"vcan-unused\"",
+                &format!("interface = \"{IFACE}\""),
+            )
+            .replace(
+                "timeout_us = 2000",
+                "timeout_us = 100000\npoll_period_us = 4000",
+            )
+            .replace("max_sample_age_ms = 5.0", "max_sample_age_ms = 100.0")
+            .replace("dir = \"trials\"", &format!("dir = \"{logs}\""));
+        text + "\n[realtime]\npriority = 80\nlock_memory = true\ncontrol_cpu = 0\npoller_cpu = 0\n"
+    };
+    let mut figures = Vec::new();
+    for (name, busy) in [("quiet", 0), ("loaded", 2)] {
+        let path = dir.join(format!("{name}.toml"));
+        std::fs::write(&path, config(name)).expect("written");
+        let _cellsim = start_cellsim(&cell_path, address, DEPTH);
+        let stop = Arc::new(AtomicBool::new(false));
+        let load: Vec<_> = (0..busy)
+            .map(|_| {
+                let stop = stop.clone();
+                std::thread::spawn(move || {
+                    let thread = host::controller::realtime::this_thread();
+                    host::controller::realtime::pin(thread, 0).expect("CPU 0");
+                    let mut x = 0u64;
+                    while !stop.load(Ordering::Relaxed) {
+                        x = std::hint::black_box(
+                            x.wrapping_mul(6364136223846793005).wrapping_add(1),
+                        );
+                    }
+                })
+            })
+            .collect();
+        let run = pegctl_run(&path, 3);
+        stop.store(true, Ordering::Relaxed);
+        load.into_iter().for_each(|t| t.join().expect("joined"));
+        println!(
+            "--- {name} ({busy} busy threads)\n{}{}",
+            run.stdout, run.stderr
+        );
+        let successes = run.stdout.matches(": success after").count();
+        if name == "quiet" || run.success {
+            assert!(
+                run.success,
+                "{name}: pegctl run failed:\n{}{}",
+                run.stdout, run.stderr
+            );
+            assert_eq!(successes, 3, "{name}:\n{}", run.stdout);
+            assert_eq!(
+                run.stdout
+                    .matches("retract: back at the start pose")
+                    .count(),
+                2
+            );
+        } else {
+            // A stop under load: the run says why (the robot was sent its stop, or
+            // stopped itself on a late command), and nothing ran after it.
+            assert!(
+                run.stdout.contains("abort"),
+                "{name}:\n{}{}",
+                run.stdout,
+                run.stderr
+            );
+        }
+        assert!(
+            run.stdout.contains("realtime: control loop SCHED_FIFO 80"),
+            "{}",
+            run.stdout
+        );
+        for n in 1..=3 {
+            let log = dir.join(name).join(format!("trial-{n}.log"));
+            if !log.exists() {
+                continue;
+            }
+            let read = host::record::read_log(&log).expect("a trial log reads back");
+            assert!(
+                read.report.is_clean(),
+                "{}: {}",
+                log.display(),
+                read.report.summary()
+            );
+            assert!(
+                matches!(read.records.last(), Some(host::record::Record::End { .. })),
+                "{} ends with its End record",
+                log.display()
+            );
+        }
+        let f = latency_figures(&run.stdout).expect("the latency line");
+        figures.push((name, busy, f, successes));
+    }
+    println!(
+        "deployment figures (p50 / p99 / max µs, late cycles, oldest sample µs, successes of 3):"
+    );
+    for (name, busy, f, ok) in &figures {
+        println!(
+            "  {name} ({busy} busy threads): {} / {} / {} µs, {} late, oldest sample {} µs, {ok} of 3",
+            f[0], f[1], f[2], f[3], f[4]
+        );
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// `cellsim` serving `cell` in real time on `address` with its Mini45 on vcan0, buffering
+/// `depth` commands, on CPU 1: started afresh (the robot at home, the peg at rest), killed
+/// when dropped however the test ends (its virtual Mini45 must not answer the next test).
+fn start_cellsim(cell: &std::path::Path, address: std::net::SocketAddr, depth: usize) -> Killed {
+    use integration::run_cell::APPROACH_MM;
+    let mut cellsim = Command::new(binary("cellsim", "CELLSIM"))
+        .args(["--start-depth", &depth.to_string(), "--cpu", "1"])
+        .args(["--clock", "real-time", "--can", IFACE])
+        .args([
+            "--approach-mm",
+            &APPROACH_MM.to_string(),
+            "--addr",
+            &address.to_string(),
+        ])
+        .arg("--cell")
+        .arg(cell)
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("cellsim starts");
+    let mut lines = BufReader::new(cellsim.stderr.take().expect("piped")).lines();
+    let ready = lines
+        .by_ref()
+        .map_while(Result::ok)
+        .inspect(|l| eprintln!("{l}"))
+        .any(|l| l.contains("virtual FANUC"));
+    assert!(ready, "cellsim did not start");
+    std::thread::spawn(move || lines.map_while(Result::ok).for_each(|l| eprintln!("{l}")));
+    Killed(cellsim)
+}
+
+/// A child process killed when dropped.
+struct Killed(Child);
+
+impl Drop for Killed {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}

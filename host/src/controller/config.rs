@@ -195,6 +195,10 @@ pub struct SensorConfig {
     /// Polls averaged when the bias is taken here; optional, 200.
     #[serde(default = "default_bias_samples")]
     pub bias_samples: usize,
+    /// The poller's period, µs; optional, 1000 (the Mini45 at 1 kHz). Longer only where
+    /// the bus or the machine cannot keep 1 kHz (an emulated test machine).
+    #[serde(default)]
+    pub poll_period_us: Option<u64>,
 }
 
 fn default_bias_samples() -> usize {
@@ -488,6 +492,14 @@ impl RunConfig {
         if s.bias_samples == 0 {
             c.fail("sensor.bias_samples", "must be positive");
         }
+        if let Some(p) = s.poll_period_us
+            && !(100..=100_000).contains(&p)
+        {
+            c.fail(
+                "sensor.poll_period_us",
+                format!("must be 100 to 100000 µs, got {p}"),
+            );
+        }
         c.all_finite("tool.sensor_in_flange", &self.tool.sensor_in_flange);
         c.all_finite("tool.tip_in_sensor", &self.tool.tip_in_sensor);
         if self.model.path.as_os_str().is_empty() {
@@ -680,6 +692,13 @@ impl RunConfig {
             contact_speed: (s.contact_speed_mm_s * 1e-3) as f32,
             deep_speed: (s.deep_speed_mm_s * 1e-3) as f32,
         })
+    }
+
+    /// The sensor poller's period (`sensor.poll_period_us`, else 1 ms).
+    pub fn poll_period(&self) -> Duration {
+        self.sensor
+            .poll_period_us
+            .map_or(super::poller::PERIOD, Duration::from_micros)
     }
 
     /// `[realtime]`, or its defaults.

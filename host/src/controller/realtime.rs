@@ -81,19 +81,7 @@ pub fn make_realtime(
         return Err(RealtimeError::Priority(priority));
     }
     if let Some(cpu) = cpu {
-        if cpu >= libc::CPU_SETSIZE as usize {
-            return Err(os_error("CPU affinity", libc::EINVAL));
-        }
-        // SAFETY: a zeroed cpu_set_t is the empty set; CPU_SET writes inside it (cpu is
-        // below CPU_SETSIZE); the call reads `size_of` bytes of it.
-        let code = unsafe {
-            let mut set: libc::cpu_set_t = std::mem::zeroed();
-            libc::CPU_SET(cpu, &mut set);
-            libc::pthread_setaffinity_np(thread, std::mem::size_of::<libc::cpu_set_t>(), &set)
-        };
-        if code != 0 {
-            return Err(os_error("CPU affinity", code));
-        }
+        pin(thread, cpu)?;
     }
     let param = libc::sched_param {
         sched_priority: priority,
@@ -103,6 +91,24 @@ pub fn make_realtime(
     let code = unsafe { libc::pthread_setschedparam(thread, libc::SCHED_FIFO, &param) };
     if code != 0 {
         return Err(os_error("SCHED_FIFO", code));
+    }
+    Ok(())
+}
+
+/// Keeps `thread` (and the threads it starts after) on `cpu`.
+pub fn pin(thread: libc::pthread_t, cpu: usize) -> Result<(), RealtimeError> {
+    if cpu >= libc::CPU_SETSIZE as usize {
+        return Err(os_error("CPU affinity", libc::EINVAL));
+    }
+    // SAFETY: a zeroed cpu_set_t is the empty set; CPU_SET writes inside it (cpu is
+    // below CPU_SETSIZE); the call reads `size_of` bytes of it.
+    let code = unsafe {
+        let mut set: libc::cpu_set_t = std::mem::zeroed();
+        libc::CPU_SET(cpu, &mut set);
+        libc::pthread_setaffinity_np(thread, std::mem::size_of::<libc::cpu_set_t>(), &set)
+    };
+    if code != 0 {
+        return Err(os_error("CPU affinity", code));
     }
     Ok(())
 }

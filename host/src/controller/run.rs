@@ -24,7 +24,7 @@ use socketcan::CanSocket;
 use super::config::RunConfig;
 use super::guarded::Guarded;
 use super::insertion::{Insertion, InsertionSettings, Outcome};
-use super::poller::{PERIOD, Poller};
+use super::poller::Poller;
 use super::supervisor::{SensorFault, SetupError, StopReason};
 use super::timing::CycleTiming;
 use super::trial::{SampleSource, TrialReport, run_trial};
@@ -254,7 +254,8 @@ pub fn open_sensor(
             )?;
         }
     }
-    let mut poller = Poller::start(session, PERIOD).map_err(RunError::PollerThread)?;
+    let mut poller =
+        Poller::start(session, config.poll_period()).map_err(RunError::PollerThread)?;
     if let Err(fault) = poller.first(Duration::from_millis(100)) {
         return Err(RunError::NoFirstSample(fault));
     }

@@ -261,10 +261,27 @@ impl Client {
                 what: "start while streaming",
             });
         }
-        let first = self.request(ToRobot::Start, |p| match p {
-            FromRobot::Status(s) => Some(*s),
+        // Statuses of an earlier session (sent before the robot took our stop: not
+        // ready, its motion over) are not this session's first: those queued are dropped
+        // unread, and one still in flight is skipped for a ready one. A robot that
+        // answers the start only with not-ready statuses has refused it: the last of
+        // them is taken, and faults below as a stopped robot.
+        self.discard_queued()?;
+        let mut refused = None;
+        let first = match self.request(ToRobot::Start, |p| match p {
+            FromRobot::Status(s) if s.flags.ready() => Some(*s),
+            FromRobot::Status(s) => {
+                refused = Some(*s);
+                None
+            }
             _ => None,
-        })?;
+        }) {
+            Ok(first) => first,
+            Err(fault) => match refused {
+                Some(s) => s,
+                None => return Err(fault),
+            },
+        };
         self.buffer = CommandBuffer::new(self.cfg.start_depth, BUFFER_CAPACITY);
         let q = wire::joints_from_wire(&first.joints_deg);
         self.motion = MotionCheck::at_rest(self.limits, self.cfg.cycle.as_secs_f64(), q);
@@ -389,7 +406,7 @@ impl Client {
     fn request<T>(
         &mut self,
         packet: ToRobot,
-        pick: impl Fn(&FromRobot) -> Option<T>,
+        mut pick: impl FnMut(&FromRobot) -> Option<T>,
     ) -> Result<T, RobotFault> {
         const TRIES: u32 = 3;
         let datagram = packet.encode();
@@ -410,6 +427,20 @@ impl Client {
             _ => "limit-table request",
         };
         self.fail(RobotFault::NoReply { waiting_for })
+    }
+
+    /// Drops every datagram already queued on the socket (counted as unexpected).
+    fn discard_queued(&mut self) -> Result<(), RobotFault> {
+        if let Err(e) = self.socket.set_nonblocking(true) {
+            return self.fail(RobotFault::Io { kind: e.kind() });
+        }
+        while self.socket.recv_from(&mut self.rx).is_ok() {
+            self.stats.unexpected += 1;
+        }
+        if let Err(e) = self.socket.set_nonblocking(false) {
+            return self.fail(RobotFault::Io { kind: e.kind() });
+        }
+        Ok(())
     }
 
     /// The next well-formed packet from the robot before `deadline`, or `None` at the deadline.

@@ -43,12 +43,58 @@ struct Args {
     /// Sensor origin's distance from the flange along the tool axis, mm.
     #[arg(long, default_value_t = 30.0)]
     sensor_offset_mm: f64,
+    /// The virtual cell as a TOML file (tools/cells/j519.toml is the shipped one): its
+    /// physics, servo, sensor noise and Stream Motion cycle; a `j519` profile only.
+    /// Without it: the default physics (`CellConfig::default`), noiseless.
+    #[arg(long, value_name = "FILE")]
+    cell: Option<std::path::PathBuf>,
+    /// Run the virtual cell under SCHED_FIFO at this priority (2–98: the virtual
+    /// Mini45 one above, the physics one below), as a separate machine beside a loaded
+    /// cell PC would be; a warning if refused.
+    #[arg(long)]
+    realtime_priority: Option<i32>,
+    /// Keep every thread on this CPU (a separate machine's share of this one).
+    #[arg(long)]
+    cpu: Option<usize>,
 }
 
 fn main() -> std::io::Result<()> {
     let args = Args::parse();
+    if let Some(cpu) = args.cpu {
+        // Before any thread starts: each inherits it.
+        let thread = host::controller::realtime::this_thread();
+        if let Err(e) = host::controller::realtime::pin(thread, cpu) {
+            eprintln!("cellsim: WARNING: CPU {cpu} refused: {e}");
+        }
+    }
+    if let Some(priority) = args.realtime_priority {
+        // Before any thread starts: each inherits it.
+        let thread = host::controller::realtime::this_thread();
+        match host::controller::realtime::make_realtime(thread, priority, args.cpu) {
+            Ok(()) => eprintln!("cellsim: SCHED_FIFO {priority}, CPU {:?}", args.cpu),
+            Err(e) => eprintln!("cellsim: WARNING: SCHED_FIFO {priority} refused: {e}"),
+        }
+    }
+    let (physics, cycle) = match &args.cell {
+        Some(path) => {
+            let cell = tools::cell_file::VirtualCell::load(path).map_err(std::io::Error::other)?;
+            match cell.robot {
+                tools::robot::RobotProfile::J519 { cycle } => (cell.physics, cycle),
+                _ => {
+                    return Err(std::io::Error::other(format!(
+                        "{}: cellsim serves Stream Motion: the cell's [robot] must be j519",
+                        path.display()
+                    )));
+                }
+            }
+        }
+        None => (
+            CellConfig::default(),
+            Duration::from_millis(args.cycle_ms.max(1)),
+        ),
+    };
     let cfg = Config {
-        cycle: Duration::from_millis(args.cycle_ms.max(1)),
+        cycle,
         start_depth: args.start_depth,
         ..Config::default()
     };
@@ -58,7 +104,6 @@ fn main() -> std::io::Result<()> {
     };
     let mut robot = VirtualFanuc::new(cfg);
     let home = robot.flange();
-    let physics = CellConfig::default();
     let layout = Layout::below(
         &home,
         args.sensor_offset_mm * 1e-3,
@@ -66,10 +111,27 @@ fn main() -> std::io::Result<()> {
         args.approach_mm * 1e-3,
     );
     let mut hook = PhysicsHook::new(physics, layout, &home, cfg.cycle.as_secs_f64());
+    // At rest on its mount before a client takes the sensor's bias.
+    hook.settle(0.2);
     if let Some(interface) = args.can.clone() {
-        let sensor = VirtualMini45::new(Mini45Config::default(), Box::new(hook.load()))
+        let gauges = Mini45Config {
+            noise_counts: physics.gauge_noise_counts,
+            ..Mini45Config::default()
+        };
+        let sensor = VirtualMini45::new(gauges, Box::new(hook.load()))
             .ok_or_else(|| std::io::Error::other("singular calibration"))?;
+        let (priority, cpu) = (args.realtime_priority, args.cpu);
         std::thread::spawn(move || {
+            // The sensor is its own hardware: it answers ahead of the robot's physics.
+            if let Some(p) = priority {
+                let thread = host::controller::realtime::this_thread();
+                if let Err(e) = host::controller::realtime::make_realtime(thread, p + 1, cpu) {
+                    eprintln!(
+                        "cellsim: WARNING: virtual Mini45 at SCHED_FIFO {}: {e}",
+                        p + 1
+                    );
+                }
+            }
             if let Err(e) = serve(sensor, &interface, Default::default()) {
                 eprintln!("cellsim: virtual Mini45 on {interface}: {e}");
             }
@@ -77,11 +139,42 @@ fn main() -> std::io::Result<()> {
     }
     // Follow the flange with the physics; say why the robot stopped, once per stop.
     let mut last = Phase::Idle;
+    // The physics must keep up with wall time: how long each cycle's took, said with
+    // every stop (a physics slower than the cycle starves the robot's receiving).
+    let budget = cfg.cycle;
+    let (mut longest, mut over) = (Duration::ZERO, 0u64);
+    // Under SCHED_FIFO the physics runs one below the robot's receiving (the hook runs on
+    // the clock thread): a controller takes commands in while it interpolates, and a
+    // physics that overruns its cycle must not starve the receiving of commands.
+    let mut physics_priority = args.realtime_priority.map(|p| (p - 1, args.cpu));
     robot.set_hook(move |cycle| {
+        if let Some((p, cpu)) = physics_priority.take() {
+            let thread = host::controller::realtime::this_thread();
+            if let Err(e) = host::controller::realtime::make_realtime(thread, p, cpu) {
+                eprintln!("cellsim: WARNING: physics at SCHED_FIFO {p}: {e}");
+            }
+        }
+        let began = std::time::Instant::now();
         hook.on_cycle(cycle);
+        let took = began.elapsed();
+        longest = longest.max(took);
+        over += u64::from(took > budget);
+        if took > 5 * budget {
+            eprintln!(
+                "cellsim: seq {}: the physics took {:.1} ms for one {} ms cycle",
+                cycle.seq,
+                took.as_secs_f64() * 1e3,
+                budget.as_millis()
+            );
+        }
         if cycle.phase != last {
             if let Phase::Faulted(alarm) = cycle.phase {
-                eprintln!("cellsim: seq {}: robot stopped: {alarm}", cycle.seq);
+                eprintln!(
+                    "cellsim: seq {}: robot stopped: {alarm} (physics: longest cycle {:.1} ms, {over} cycles over {} ms)",
+                    cycle.seq,
+                    longest.as_secs_f64() * 1e3,
+                    budget.as_millis()
+                );
             }
             last = cycle.phase;
         }

@@ -753,21 +753,6 @@ impl RunConfig {
         }
     }
 
-    /// `[identify]`, SI, if the file has it.
-    pub fn identify_settings(&self) -> Option<crate::identify::IdentifySettings> {
-        self.identify
-            .as_ref()
-            .map(|i| crate::identify::IdentifySettings {
-                press_offset: i.press_offset_mm.map(|x| x * 1e-3),
-                press_from: i.press_from_mm * 1e-3,
-                press_speed: i.press_speed_mm_s * 1e-3,
-                max_overtravel: i.max_overtravel_mm * 1e-3,
-                force_limit: i.force_limit_n,
-                step_force: i.step_force_n,
-                dwell: i.dwell_s,
-            })
-    }
-
     /// The loop model Theorem 1 is checked against: `[stability]`, else the defaults.
     pub fn stability(&self) -> StabilitySettings {
         self.stability
@@ -1097,7 +1082,7 @@ mod tests {
 
     #[test]
     fn the_identify_table_parses_and_its_limits_are_checked_against_the_task() {
-        assert_eq!(parse(EXAMPLE).expect("valid").identify_settings(), None);
+        assert_eq!(parse(EXAMPLE).expect("valid").identify, None);
         let table = EXAMPLE
             .lines()
             .skip_while(|l| !l.starts_with("# [identify]"))
@@ -1106,12 +1091,9 @@ mod tests {
             .collect::<Vec<_>>()
             .join("\n");
         let with = format!("{EXAMPLE}\n{table}");
-        let id = parse(&with)
-            .expect("valid")
-            .identify_settings()
-            .expect("[identify]");
-        assert_eq!(id.press_offset, [0.03, 0.0]);
-        assert!((id.press_speed - 5e-5).abs() < 1e-12 && id.force_limit == 10.0);
+        let id = parse(&with).expect("valid").identify.expect("[identify]");
+        assert_eq!(id.press_offset_mm, [30.0, 0.0]);
+        assert!(id.press_speed_mm_s == 0.05 && id.force_limit_n == 10.0);
         for (from, to, key) in [
             (
                 "press_from_mm = 0.5",

@@ -18,7 +18,7 @@ pub mod write;
 
 use nalgebra::{Isometry3, Translation3, Vector3};
 
-use crate::controller::config::RunConfig;
+use crate::controller::config::{IdentifyConfig, RunConfig};
 use crate::controller::guarded::{Guarded, GuardedCycle};
 use crate::controller::run::{RunError, connect};
 use crate::controller::{InsertionSettings, SampleSource, StartPose, StartPoseError, StopReason};
@@ -43,6 +43,21 @@ pub struct IdentifySettings {
     pub step_force: f64,
     /// Held before and after the step, s.
     pub dwell: f64,
+}
+
+impl IdentifySettings {
+    /// A cell file's `[identify]`, in SI.
+    pub fn from_config(i: &IdentifyConfig) -> Self {
+        Self {
+            press_offset: i.press_offset_mm.map(|x| x * 1e-3),
+            press_from: i.press_from_mm * 1e-3,
+            press_speed: i.press_speed_mm_s * 1e-3,
+            max_overtravel: i.max_overtravel_mm * 1e-3,
+            force_limit: i.force_limit_n,
+            step_force: i.step_force_n,
+            dwell: i.dwell_s,
+        }
+    }
 }
 
 /// What was measured.
@@ -185,7 +200,9 @@ impl Frame {
 /// on its robot, with `sensor` (opened and biased by the caller, as for `pegctl run`).
 pub fn run(config: &RunConfig, sensor: &mut dyn SampleSource) -> Result<Identified, IdentifyError> {
     let id = config
-        .identify_settings()
+        .identify
+        .as_ref()
+        .map(IdentifySettings::from_config)
         .ok_or(IdentifyError::NoSettings)?;
     let settings = config.insertion_settings();
     let mut client = connect(config)?;

@@ -50,3 +50,34 @@ fn synth_writes_a_model_and_report_shows_it_stable() {
     assert_eq!(code, 3, "{out}");
     assert!(out.contains("NOT SHOWN STABLE"));
 }
+
+/// `pegctl identify` on a file without `[identify]` says so and exits 2 before it opens
+/// the sensor or reaches for the robot (the example's `can0` is not on this machine);
+/// with the table, the missing interface is the error, named.
+#[test]
+fn identify_needs_its_table_and_names_what_is_missing() {
+    let dir = std::env::temp_dir().join(format!("pegctl-cli-identify-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let example = include_str!("../examples/cell.toml");
+    let plain = dir.join("cell.toml");
+    std::fs::write(&plain, example).unwrap();
+    let (code, _, err) = pegctl(&["identify", "--config", plain.to_str().unwrap()]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("no [identify] table"), "{err}");
+    let table: String = example
+        .lines()
+        .skip_while(|l| !l.starts_with("# [identify]"))
+        .take_while(|l| !l.starts_with("# [delay]"))
+        .map(|l| l.strip_prefix("# ").unwrap_or(l).to_string() + "\n")
+        .collect();
+    let with = dir.join("with.toml");
+    std::fs::write(
+        &with,
+        example.replace("interface = \"can0\"", "interface = \"no-such-can\"") + &table,
+    )
+    .unwrap();
+    let (code, _, err) = pegctl(&["identify", "--config", with.to_str().unwrap()]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("no-such-can"), "{err}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -69,3 +69,143 @@ fn a_whole_trial_steps_without_allocating() {
     assert_eq!(outcome, host::controller::Outcome::Timeout);
     assert_eq!(during, 0, "{during} allocations in {cycles} cycles");
 }
+
+/// A robot that goes exactly where it is told, reporting each cycle.
+struct Follower {
+    flange: Isometry3<f64>,
+    seq: u32,
+}
+
+impl host::controller::Motion for Follower {
+    fn start(&mut self) -> Result<host::controller::Reported, host::controller::StopReason> {
+        Ok(self.report())
+    }
+    fn send(&mut self, flange: &Isometry3<f64>) -> Result<(), host::controller::StopReason> {
+        self.flange = *flange;
+        Ok(())
+    }
+    fn next(&mut self) -> Result<host::controller::Reported, host::controller::StopReason> {
+        self.seq += 1;
+        Ok(self.report())
+    }
+    fn stop(&mut self) {}
+    fn finish(&mut self, hold: &Isometry3<f64>) -> Result<(), host::controller::StopReason> {
+        self.flange = *hold;
+        Ok(())
+    }
+}
+
+impl Follower {
+    fn report(&self) -> host::controller::Reported {
+        host::controller::Reported {
+            flange: self.flange,
+            seq: self.seq,
+        }
+    }
+}
+
+/// The top face 2 mm below the start, as a spring, read through a shared flange.
+struct Face {
+    start: Isometry3<f64>,
+    flange: std::rc::Rc<std::cell::Cell<Isometry3<f64>>>,
+}
+
+impl host::controller::SampleSource for Face {
+    fn newest(&mut self) -> Result<SensorSample, host::controller::SensorFault> {
+        let depth = self.start.translation.vector.z - self.flange.get().translation.vector.z;
+        let fz = ((depth - 2e-3) * 2e4).max(0.0) as f32;
+        Ok(SensorSample {
+            wrench: Wrench::new(Vector3::new(0.05 * fz, 0.0, fz), Vector3::zeros()),
+            age_us: 1_000,
+            status: 0,
+        })
+    }
+}
+
+/// The trial around the cycle (`run_trial_on`: the sample, the step, the trial log's
+/// record, the trace, the timing, the robot) allocates only when it starts and ends: a
+/// trial twice as long makes no more allocations.
+#[test]
+fn a_trial_with_its_log_allocates_the_same_however_long_it_runs() {
+    let dir = std::env::temp_dir().join(format!("no-alloc-trial-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let mut a = SMatrix::<f64, 4, 6>::zeros();
+    a[(0, 0)] = 1e-4;
+    a[(1, 1)] = 1e-4;
+    let gmr = CellGmr::compile(&[JointGaussian::constant_admittance(&a)]).unwrap();
+    let start = Isometry3::from(Translation3::new(0.55, 0.0, 0.4));
+    let run = |timeout: f64, name: &str| {
+        let mut settings = InsertionSettings::paper(Isometry3::identity(), 0.06, 2e-3, &start);
+        settings.timeout = timeout;
+        settings.jam_time = 2.0 * timeout; // presses on the face until the timeout
+        let shared = std::rc::Rc::new(std::cell::Cell::new(start));
+        let mut face = Face {
+            start,
+            flange: shared.clone(),
+        };
+        let mut robot = SharedFollower {
+            inner: Follower {
+                flange: start,
+                seq: 0,
+            },
+            shared,
+        };
+        let log = dir.join(format!("{name}.log"));
+        let gmr = gmr.clone();
+        alloc_counter::allocations_in(|| {
+            host::controller::run_trial_on(
+                &mut robot,
+                &mut face,
+                |flange| Insertion::new(gmr, settings, flange),
+                name,
+                Some(&log),
+            )
+        })
+    };
+    let (short, short_allocs) = run(5.0, "t-05");
+    let (long, long_allocs) = run(10.0, "t-10");
+    println!(
+        "{} cycles: {short_allocs} allocations; {} cycles: {long_allocs}",
+        short.cycles, long.cycles
+    );
+    assert_eq!(short.outcome, host::controller::Outcome::Timeout);
+    assert_eq!(long.outcome, host::controller::Outcome::Timeout);
+    assert!(
+        long.cycles > short.cycles + 500,
+        "{} vs {}",
+        long.cycles,
+        short.cycles
+    );
+    assert!(short.log_error.is_none() && long.log_error.is_none());
+    // One allocation a cycle would add over 600; the set-up and the end's text (a
+    // formatted summary, which may reallocate once more or less) make a dozen or so.
+    assert!(
+        long_allocs <= short_allocs && long_allocs < 40,
+        "allocations grew with the trial's length: {short_allocs} → {long_allocs}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// [`Follower`], publishing where it is for [`Face`].
+struct SharedFollower {
+    inner: Follower,
+    shared: std::rc::Rc<std::cell::Cell<Isometry3<f64>>>,
+}
+
+impl host::controller::Motion for SharedFollower {
+    fn start(&mut self) -> Result<host::controller::Reported, host::controller::StopReason> {
+        self.inner.start()
+    }
+    fn send(&mut self, flange: &Isometry3<f64>) -> Result<(), host::controller::StopReason> {
+        self.shared.set(*flange);
+        self.inner.send(flange)
+    }
+    fn next(&mut self) -> Result<host::controller::Reported, host::controller::StopReason> {
+        self.inner.next()
+    }
+    fn stop(&mut self) {}
+    fn finish(&mut self, hold: &Isometry3<f64>) -> Result<(), host::controller::StopReason> {
+        self.inner.finish(hold)
+    }
+}

@@ -75,6 +75,10 @@ pub struct LogWriter {
     durability: Durability,
     next_index: u64,
     last_sync: Instant,
+    /// A record's bytes and its COBS frame, reused: appending allocates nothing once
+    /// they have grown to the largest record (a control cycle logs through here).
+    payload: Vec<u8>,
+    frame: Vec<u8>,
 }
 
 impl LogWriter {
@@ -87,6 +91,8 @@ impl LogWriter {
             durability,
             next_index: 0,
             last_sync: Instant::now(),
+            payload: Vec::with_capacity(256),
+            frame: Vec::with_capacity(256),
         };
         writer.write_frame(header)?;
         Ok(writer)
@@ -121,12 +127,18 @@ impl LogWriter {
     }
 
     fn write_frame(&mut self, body: &impl Serialize) -> Result<(), LogError> {
-        let mut payload = postcard::to_stdvec(body).map_err(LogError::Encode)?;
+        let mut payload = std::mem::take(&mut self.payload);
+        payload.clear();
+        let mut payload = postcard::to_extend(body, payload).map_err(LogError::Encode)?;
         let crc = CRC32C.checksum(&payload);
         payload.extend_from_slice(&crc.to_le_bytes());
-        let mut frame = cobs::encode_vec(&payload);
-        frame.push(0);
-        self.file.write_all(&frame)?;
+        self.frame
+            .resize(cobs::max_encoding_length(payload.len()), 0);
+        let n = cobs::encode(&payload, &mut self.frame);
+        self.frame.truncate(n);
+        self.frame.push(0);
+        self.payload = payload;
+        self.file.write_all(&self.frame)?;
         if self.durability == Durability::Live {
             self.file.flush()?;
             if self.last_sync.elapsed() >= LIVE_SYNC_PERIOD {

@@ -68,9 +68,8 @@ fn main() -> std::io::Result<()> {
         }
     }
     if let Some(priority) = args.realtime_priority {
-        // Before any thread starts: each inherits it.
         let thread = host::controller::realtime::this_thread();
-        match host::controller::realtime::make_realtime(thread, priority, args.cpu) {
+        match host::controller::realtime::make_realtime(thread, priority, None) {
             Ok(()) => eprintln!("cellsim: SCHED_FIFO {priority}, CPU {:?}", args.cpu),
             Err(e) => eprintln!("cellsim: WARNING: SCHED_FIFO {priority} refused: {e}"),
         }

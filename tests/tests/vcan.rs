@@ -480,12 +480,14 @@ fn latency_figures(stdout: &str) -> Option<[u64; 5]> {
 /// beside it by normal-priority threads; every trial log reads back complete. Quiet,
 /// every trial must succeed; loaded, a trial may instead stop on a late status or a
 /// stale sample, but then the run must say so and the robot must have stopped itself.
-/// `cellsim` has CPU 1 to itself, as a separate machine; `pegctl` runs on CPU 0 at its
-/// `[realtime]` SCHED_FIFO 80/81 (root in the VM), and the load (two busy threads,
-/// normal priority) is on CPU 0 beside it: the cell PC's own CPU, loaded. (Under
-/// SCHED_FIFO the virtual cell's physics, which takes most of a cycle on an emulated
-/// CPU, starved the kernel's softirq thread and with it the loopback delivery of its
-/// statuses.)
+/// `cellsim` has CPU 1 to itself, as a separate machine, its receiving and its virtual
+/// Mini45 at SCHED_FIFO 70/71 and its physics at normal priority (on an emulated CPU the
+/// physics takes most of a cycle: under SCHED_FIFO it starved the kernel's softirq
+/// thread, with it the loopback delivery of the statuses; at normal priority beside a
+/// normal-priority receiving it delayed the commands into bursts that overflowed the
+/// robot's buffer). `pegctl` runs on CPU 0 at its `[realtime]` SCHED_FIFO 80/81 (root
+/// in the VM), and the load (two busy threads, normal priority) is on CPU 0 beside it:
+/// the cell PC's own CPU, loaded.
 #[test]
 #[ignore = "needs vcan0: run by tools/vcan-tests.sh"]
 fn pegctl_run_against_cellsim_over_vcan_and_udp_in_real_time_quiet_and_loaded() {
@@ -647,6 +649,7 @@ fn start_cellsim(cell: &std::path::Path, address: std::net::SocketAddr, depth: u
     use integration::run_cell::APPROACH_MM;
     let mut cellsim = Command::new(binary("cellsim", "CELLSIM"))
         .args(["--start-depth", &depth.to_string(), "--cpu", "1"])
+        .args(["--realtime-priority", "70"])
         .args(["--clock", "real-time", "--can", IFACE])
         .args([
             "--approach-mm",

@@ -113,6 +113,17 @@ pub fn pin(thread: libc::pthread_t, cpu: usize) -> Result<(), RealtimeError> {
     Ok(())
 }
 
+/// Puts `thread` back under normal scheduling (`SCHED_OTHER`).
+pub fn make_normal(thread: libc::pthread_t) -> Result<(), RealtimeError> {
+    let param = libc::sched_param { sched_priority: 0 };
+    // SAFETY: as in `make_realtime`.
+    let code = unsafe { libc::pthread_setschedparam(thread, libc::SCHED_OTHER, &param) };
+    if code != 0 {
+        return Err(os_error("SCHED_OTHER", code));
+    }
+    Ok(())
+}
+
 /// `thread`'s scheduling policy and priority.
 pub fn scheduling(thread: libc::pthread_t) -> io::Result<(i32, i32)> {
     let mut policy = 0;

@@ -48,9 +48,9 @@ struct Args {
     /// Without it: the default physics (`CellConfig::default`), noiseless.
     #[arg(long, value_name = "FILE")]
     cell: Option<std::path::PathBuf>,
-    /// Run the virtual cell under SCHED_FIFO at this priority (2–98: the virtual
-    /// Mini45 one above, the physics one below), as a separate machine beside a loaded
-    /// cell PC would be; a warning if refused.
+    /// Run the virtual cell's receiving under SCHED_FIFO at this priority (1–98; the
+    /// virtual Mini45 one above), the physics at normal scheduling below them, as a
+    /// separate machine's interfaces would answer; a warning if refused.
     #[arg(long)]
     realtime_priority: Option<i32>,
     /// Keep every thread on this CPU (a separate machine's share of this one).
@@ -142,15 +142,16 @@ fn main() -> std::io::Result<()> {
     // every stop (a physics slower than the cycle starves the robot's receiving).
     let budget = cfg.cycle;
     let (mut longest, mut over) = (Duration::ZERO, 0u64);
-    // Under SCHED_FIFO the physics runs one below the robot's receiving (the hook runs on
-    // the clock thread): a controller takes commands in while it interpolates, and a
-    // physics that overruns its cycle must not starve the receiving of commands.
-    let mut physics_priority = args.realtime_priority.map(|p| (p - 1, args.cpu));
+    // With --realtime-priority the physics (the hook runs on the clock thread) goes back
+    // to normal scheduling: a controller takes commands in while it interpolates, so the
+    // receiving must preempt a physics that takes most of a cycle, and a physics under
+    // SCHED_FIFO starved the kernel's softirq thread (loopback delivery) on an emulated CPU.
+    let mut physics_to_normal = args.realtime_priority.is_some();
     robot.set_hook(move |cycle| {
-        if let Some((p, cpu)) = physics_priority.take() {
+        if std::mem::take(&mut physics_to_normal) {
             let thread = host::controller::realtime::this_thread();
-            if let Err(e) = host::controller::realtime::make_realtime(thread, p, cpu) {
-                eprintln!("cellsim: WARNING: physics at SCHED_FIFO {p}: {e}");
+            if let Err(e) = host::controller::realtime::make_normal(thread) {
+                eprintln!("cellsim: WARNING: physics at normal scheduling: {e}");
             }
         }
         let began = std::time::Instant::now();

@@ -337,6 +337,8 @@ pub fn run_trial_on(
         insertion.measured_depth() * 1e3,
         insertion.depth() * 1e3
     ));
+    // The reserve given back: reports are kept by the hundred (Table I).
+    trace.shrink_to_fit();
     TrialReport {
         outcome,
         cycles,

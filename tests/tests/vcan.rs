@@ -517,12 +517,13 @@ fn pegctl_run_against_cellsim_over_vcan_and_udp_in_real_time_quiet_and_loaded() 
     let address: std::net::SocketAddr = "127.0.0.1:60015".parse().expect("an address");
     // Under software emulation (qemu TCG, a CPU 10–50× slower than the cell PC's) the
     // status-to-command latency reaches tens of ms a few times a minute: both ends
-    // buffer 8 commands (64 ms) instead of 3, and the file's [delay] says so (8 × 8 ms
-    // + the servo's 16 ms), with the feed slowed to 5 mm/s to stay inside it. The status
+    // buffer 6 commands (48 ms) instead of 3, and the file's [delay] says so (6 × 8 ms
+    // + the servo's 16 ms), with the feed slowed to 5 mm/s to stay inside it. (At 8,
+    // two catching-up commands beyond the robot's 10 overflowed its buffer.) The status
     // deadline (500 ms), the sensor's (100 ms, and samples up to 100 ms old) are widened
     // and the Mini45 polled every 4 ms: at 1 kHz its CAN round trips alone take an
     // emulated CPU. A cell PC keeps the defaults.
-    const DEPTH: usize = 8;
+    const DEPTH: usize = 6;
 
     let home = tools::virtual_fanuc::VirtualFanuc::new(Default::default()).flange();
     host::model::ModelFile::new("deployment damper", vec![damper(2.0)])

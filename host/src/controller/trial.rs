@@ -242,8 +242,8 @@ pub fn run_trial(
     run_trial_on(client, sensor, controller, name, log)
 }
 
-/// The most trace records reserved before a trial (a longer one grows its trace).
-const MAX_PREALLOCATED: f64 = 200_000.0;
+/// Trace records reserved before a trial (a longer one grows its trace).
+const PREALLOCATED: usize = 4096;
 
 /// Runs one trial on any [`Motion`] (started idle) from wherever the robot is: the
 /// controller is built from the pose [`Motion::start`] reports; each cycle the newest
@@ -282,11 +282,11 @@ pub fn run_trial_on(
         }
     };
     let mut trial_log = TrialLog::create(log, name, &insertion);
-    // Room for every cycle up to the timeout (within reason): the trace does not
-    // reallocate mid-trial.
-    let s = insertion.settings();
-    let cycles_to_timeout = (s.timeout / s.cycle).ceil().min(MAX_PREALLOCATED) as usize;
-    let mut trace = Vec::with_capacity(cycles_to_timeout + 2);
+    // Room for the first PREALLOCATED cycles (32 s at 8 ms): the trace does not
+    // reallocate before then. Not up to the timeout: with memory locked, reserving
+    // megabytes faults them all in before the first command, and a robot that streams
+    // on meanwhile gets the commands in a burst (an overflow, on an emulated CPU).
+    let mut trace = Vec::with_capacity(PREALLOCATED);
     let mut cycles = 0u64;
     let mut timing = CycleTiming::new(insertion.settings().cycle);
     let mut status_at = Instant::now();

@@ -314,6 +314,12 @@ impl Client {
 
     /// Answers the newest status with `target`; `last` marks the final command.
     pub fn send(&mut self, target: Target, last: bool) -> Result<(), RobotFault> {
+        if self.buffer.depth() == 0 && !self.buffer.is_draining() {
+            // Before the first command the robot is not moving: statuses that came while
+            // the controller set up need no answer. Answer the newest, so that a slow
+            // set-up does not become a burst of commands that overflows its buffer.
+            self.catch_up()?;
+        }
         let Some(status) = self.pending.filter(|_| self.state == State::Streaming) else {
             return self.fail(RobotFault::Misuse {
                 what: "send with no status to answer",
@@ -427,6 +433,33 @@ impl Client {
             _ => "limit-table request",
         };
         self.fail(RobotFault::NoReply { waiting_for })
+    }
+
+    /// Takes every status already queued, in order (the newest becomes the one to answer).
+    fn catch_up(&mut self) -> Result<(), RobotFault> {
+        if let Err(e) = self.socket.set_nonblocking(true) {
+            return self.fail(RobotFault::Io { kind: e.kind() });
+        }
+        let mut queued = Vec::new();
+        // Counted as `recv` counts: a stranger's datagram, a malformed one, another packet.
+        while let Ok((n, from)) = self.socket.recv_from(&mut self.rx) {
+            if from != self.cfg.robot {
+                self.stats.foreign += 1;
+                continue;
+            }
+            match FromRobot::decode(&self.rx[..n]) {
+                Ok(FromRobot::Status(st)) => queued.push(st),
+                Ok(_) => self.stats.unexpected += 1,
+                Err(_) => self.stats.malformed += 1,
+            }
+        }
+        if let Err(e) = self.socket.set_nonblocking(false) {
+            return self.fail(RobotFault::Io { kind: e.kind() });
+        }
+        for st in queued {
+            self.accept(st)?;
+        }
+        Ok(())
     }
 
     /// Drops every datagram already queued on the socket (counted as unexpected).

@@ -437,18 +437,34 @@ impl Client {
 
     /// Takes every status already queued, in order (the newest becomes the one to answer).
     fn catch_up(&mut self) -> Result<(), RobotFault> {
+        for st in self.queued()? {
+            self.accept(st)?;
+        }
+        Ok(())
+    }
+
+    /// Drops every datagram already queued on the socket (statuses counted as unexpected).
+    fn discard_queued(&mut self) -> Result<(), RobotFault> {
+        let dropped = self.queued()?.len() as u64;
+        self.stats.unexpected += dropped;
+        Ok(())
+    }
+
+    /// The robot's statuses already queued on the socket, read without waiting; every
+    /// other datagram counted as `recv` counts it (a stranger's, a malformed one,
+    /// another packet).
+    fn queued(&mut self) -> Result<Vec<Status>, RobotFault> {
         if let Err(e) = self.socket.set_nonblocking(true) {
             return self.fail(RobotFault::Io { kind: e.kind() });
         }
-        let mut queued = Vec::new();
-        // Counted as `recv` counts: a stranger's datagram, a malformed one, another packet.
+        let mut statuses = Vec::new();
         while let Ok((n, from)) = self.socket.recv_from(&mut self.rx) {
             if from != self.cfg.robot {
                 self.stats.foreign += 1;
                 continue;
             }
             match FromRobot::decode(&self.rx[..n]) {
-                Ok(FromRobot::Status(st)) => queued.push(st),
+                Ok(FromRobot::Status(st)) => statuses.push(st),
                 Ok(_) => self.stats.unexpected += 1,
                 Err(_) => self.stats.malformed += 1,
             }
@@ -456,24 +472,7 @@ impl Client {
         if let Err(e) = self.socket.set_nonblocking(false) {
             return self.fail(RobotFault::Io { kind: e.kind() });
         }
-        for st in queued {
-            self.accept(st)?;
-        }
-        Ok(())
-    }
-
-    /// Drops every datagram already queued on the socket (counted as unexpected).
-    fn discard_queued(&mut self) -> Result<(), RobotFault> {
-        if let Err(e) = self.socket.set_nonblocking(true) {
-            return self.fail(RobotFault::Io { kind: e.kind() });
-        }
-        while self.socket.recv_from(&mut self.rx).is_ok() {
-            self.stats.unexpected += 1;
-        }
-        if let Err(e) = self.socket.set_nonblocking(false) {
-            return self.fail(RobotFault::Io { kind: e.kind() });
-        }
-        Ok(())
+        Ok(statuses)
     }
 
     /// The next well-formed packet from the robot before `deadline`, or `None` at the deadline.

@@ -280,19 +280,8 @@ pub fn run_trials(
         return Err(RunError::NoTrials);
     }
     let settings = config.insertion_settings();
-    // Every setting the controller checks, before anything connects; then a few dry
-    // cycles, so that the first trial's first cycle is not the first time the cycle's
-    // code and data are touched (page faults into locked memory; on an emulated CPU, its
-    // translation): the robot streams on while a command is late.
-    let mut dry = Insertion::new(model.gmr.clone(), settings, &Isometry3::identity())?;
-    let rest = Ok(super::supervisor::SensorSample {
-        wrench: shared::frames::Wrench::zero(),
-        age_us: 0,
-        status: 0,
-    });
-    for _ in 0..10 {
-        let _ = dry.step(&rest, &Isometry3::identity());
-    }
+    // Every setting the controller checks, before anything connects.
+    Insertion::new(model.gmr.clone(), settings, &Isometry3::identity())?;
     let dir = &config.log.dir;
     std::fs::create_dir_all(dir).map_err(|source| RunError::LogDir {
         path: dir.display().to_string(),

@@ -1,17 +1,21 @@
 //! A simulated human demonstrator: a person inserting the HDD's peg by hand, in the
 //! contact physics, recorded the way the real rig records them.
 //!
-//! The person is the teacher, not the answer: their policy ([`Expert`]) is hidden
-//! from everything downstream, which sees only what the rig records: the HDD's
-//! wrench samples at 1 kHz on the sensor's clock and the marker body's poses at
-//! 960 Hz on the motion capture's clock (each with its own offset, drift and noise),
-//! and timestamp pairs of shared sync events to fit the clock map from.
+//! The person is the teacher, not the answer: their skill ([`Expert`]) and their arm
+//! ([`Hand`]) are hidden from everything downstream, which sees only what the rig
+//! records: the HDD's wrench samples at 1 kHz on the sensor's clock and the marker
+//! body's poses at 960 Hz on the motion capture's clock (each with its own offset,
+//! drift and noise), and timestamp pairs of shared sync events to fit the clock map from.
 //!
-//! The hand is compliant (the physics' joint, soft, is the hand and arm's impedance)
-//! and slow (the physics' servo, with the hand's latency and bandwidth), unlike the
-//! robot. The policy reacts to the tip wrench it felt a reaction delay ago: it yields
-//! laterally and in tilt with a compliance that stiffens as the contact force grows,
-//! feeds down slower as the axial resistance grows, and trembles.
+//! The person is two things, as in the equilibrium-point account of reaching (Bizzi,
+//! Hogan, Mussa-Ivaldi & Giszter 1992): an arm with mass, stiffness and damping about
+//! an equilibrium the person moves ([`Hand`], the physics' velocity-PI drive with
+//! `K_I` the stiffness and `K_P` the damping), and a skill that moves that equilibrium
+//! at an *intended* velocity from what they felt a reaction delay ago and where they
+//! know the peg to be ([`Expert::intended`]). The recorded velocity is the intended one
+//! plus the arm's passive give under the contact force; only the recorded one is logged.
+//! The HDD (the Mini45 and the peg) is gripped rigidly: its chain is the sensor's and
+//! the peg's own stiffness, and the peg and hole are chamfered as the paper's.
 
 use std::collections::VecDeque;
 use std::path::Path;
@@ -25,31 +29,164 @@ use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 use shared::frames::{Sensor, Tip, Transform};
 
-use crate::physics::sim::{Cell, CellConfig, JointParams, ServoParams};
+use crate::physics::arm::VelocityPi;
+use crate::physics::geometry::Geometry;
+use crate::physics::sim::{Cell, CellConfig, Drive, JointParams};
 
-/// The demonstrator's hidden skill.
+/// The demonstrator's hidden skill: the intended tip twist as a function of the
+/// contact state the person perceives. On the chamfer (the tip not yet past the
+/// chamfers, which the person knows from where their hand is) they yield laterally
+/// to the force, which slides the peg towards the bore; in the bore a lateral yield
+/// can no longer centre the peg, so they stiffen laterally and turn with the moment
+/// the two-point contact puts on the peg (which rights it) and feed on.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Expert {
-    /// Lateral yield at small force, m/s per N.
-    pub force_gain: f64,
-    /// Tilt yield, rad/s per N·m.
-    pub moment_gain: f64,
-    /// Lateral force at which the yield has halved (the hand stiffens), N.
+    /// Lateral yield on the chamfer at small force, m/s per N.
+    pub chamfer_gain: f64,
+    /// Lateral yield in the bore, m/s per N.
+    pub bore_gain: f64,
+    /// Tilt yield on the chamfer, rad/s per N·m.
+    pub chamfer_turn: f64,
+    /// Turn with the moment in the bore (two-point contact), rad/s per N·m.
+    pub bore_turn: f64,
+    /// Lateral force at which the lateral yield has halved, N.
     pub stiffening_force: f64,
+    /// Depth at which the person takes the peg to be in the bore (past both
+    /// chamfers, 2 mm at the paper's 1 mm each), m, and the width of that judgement, m.
+    pub bore_depth: (f64, f64),
     /// Free-space feed speed, m/s.
     pub feed_speed: f64,
-    /// Axial resistance at which the feed stops, N.
+    /// Axial resistance at which the feed stops, N (above it the person eases off).
     pub stop_force: f64,
+    /// Rate at which the person straightens the peg towards the upright they sense
+    /// (proprioception and sight, not the wrench), 1/s.
+    pub align_rate: f64,
 }
 
 impl Default for Expert {
+    /// A skill, not a measurement (no study gives a person's admittance per contact
+    /// state in a peg-in-hole): *assumed*, chosen so that each state's loop with the
+    /// hand is stable at the slowest reaction delay (`gain × stiffness × delay` under 1:
+    /// 3 mm/s/N × 1500 N/m × 0.12 s = 0.54 laterally, 1 rad/s/N·m × 8 N·m/rad × 0.12 s =
+    /// 0.96 in tilt).
     fn default() -> Self {
         Self {
-            force_gain: 2.5e-3,
-            moment_gain: 0.6,
+            chamfer_gain: 3e-3,
+            bore_gain: 0.3e-3,
+            chamfer_turn: 0.1,
+            bore_turn: 0.2,
             stiffening_force: 6.0,
+            bore_depth: (2.0e-3, 0.3e-3),
             feed_speed: 8e-3,
             stop_force: 15.0,
+            align_rate: 2.0,
+        }
+    }
+}
+
+impl Expert {
+    /// How sure the person is that the peg is in the bore at `depth` (m): 0 on the
+    /// chamfer, 1 in the bore, a logistic step between.
+    pub fn in_bore(&self, depth: f64) -> f64 {
+        let (at, width) = self.bore_depth;
+        1.0 / (1.0 + (-(depth - at) / width).exp())
+    }
+
+    /// The intended tip twist `[v_x v_y v_z ω_x ω_y]` (m/s, rad/s, tip frame) for a felt
+    /// tip wrench `[F_x F_y F_z M_x M_y M_z]` at `depth`, at feed factor `speed`, with
+    /// the peg's sensed tilt `tilt` (the rotation about the tip frame's x and y that
+    /// would make it upright, rad).
+    pub fn intended(&self, tip: &[f64; 6], depth: f64, speed: f64, tilt: [f64; 2]) -> [f64; 5] {
+        let bore = self.in_bore(depth);
+        let lateral = (tip[0] * tip[0] + tip[1] * tip[1]).sqrt();
+        let gain = ((1.0 - bore) * self.chamfer_gain + bore * self.bore_gain)
+            / (1.0 + lateral / self.stiffening_force);
+        let turn = (1.0 - bore) * self.chamfer_turn + bore * self.bore_turn;
+        let feed = speed * self.feed_speed * (1.0 - tip[2] / self.stop_force);
+        [
+            gain * tip[0],
+            gain * tip[1],
+            -feed,
+            turn * tip[3] + self.align_rate * tilt[0],
+            turn * tip[4] + self.align_rate * tilt[1],
+        ]
+    }
+}
+
+/// The person's arm at the hand, about the equilibrium they move: its mass, and a
+/// stiffness and damping that rise with the force they hold against (co-contraction).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Hand {
+    /// Effective endpoint mass, kg: the forearm and hand segment, 1.52 kg in Selen,
+    /// Franklin & Wolpert (J. Neurosci. 2009, Table 1: m₂ = 1.52 kg); the issue's range
+    /// 1–2 kg.
+    pub mass: f64,
+    /// Rotational inertia of the hand and the HDD about the grip, kg·m²: *assumed*
+    /// (a 0.45 kg hand at a 5 cm radius of gyration with the HDD's 0.1 kg: 2e-3).
+    pub inertia: f64,
+    /// Lateral and axial stiffness relaxed and at full co-contraction, N/m: 300 and
+    /// 1500, the range of postural endpoint stiffness the issue cites (Mussa-Ivaldi,
+    /// Hogan & Bizzi 1985; Burdet et al. 2001), *assumed* within it; rising linearly
+    /// with the held force as joint stiffness does with joint torque (Franklin &
+    /// Milner, Exp. Brain Res. 2003: "all four coefficients of the joint stiffness
+    /// matrix were found to vary linearly with both elbow and shoulder torque").
+    pub stiffness: (f64, f64),
+    /// Damping relaxed and at full co-contraction, N·s/m: 10 and 30, the range the
+    /// issue cites (Tsuji et al. 1995), *assumed*; it rises with the stiffness.
+    pub damping: (f64, f64),
+    /// Rotational stiffness at the grip relaxed and at full co-contraction, N·m/rad:
+    /// *assumed* 2 and 8 (the wrist's, a few N·m/rad); no source found.
+    pub turn_stiffness: (f64, f64),
+    /// Rotational damping, N·m·s/rad: *assumed* 0.05 (a damping ratio about 0.3–0.6
+    /// with the inertia and the stiffness range).
+    pub turn_damping: f64,
+    /// The force held at which co-contraction is full, N: *assumed* 10 N.
+    pub full_force: f64,
+    /// Time constant of co-contraction following the force, s: *assumed* 40 ms (muscle
+    /// activation dynamics are of order tens of ms).
+    pub activation_time: f64,
+}
+
+impl Default for Hand {
+    fn default() -> Self {
+        Self {
+            mass: 1.52,
+            inertia: 2e-3,
+            stiffness: (300.0, 1500.0),
+            damping: (10.0, 30.0),
+            turn_stiffness: (2.0, 8.0),
+            turn_damping: 0.05,
+            full_force: 10.0,
+            activation_time: 0.04,
+        }
+    }
+}
+
+impl Hand {
+    /// Co-contraction for a held force `force` (N): 0 relaxed, 1 full.
+    pub fn activation(&self, force: f64) -> f64 {
+        (force / self.full_force).clamp(0.0, 1.0)
+    }
+
+    /// `(K_P, K_I)` of the physics' drive at `activation`: damping and stiffness.
+    pub fn gains(&self, activation: f64) -> ((f64, f64), (f64, f64)) {
+        let at = |(low, high): (f64, f64)| low + (high - low) * activation;
+        (
+            (at(self.damping), self.turn_damping),
+            (at(self.stiffness), at(self.turn_stiffness)),
+        )
+    }
+
+    /// The physics' drive for this hand, relaxed. Sampled every 0.1 ms: muscle is not
+    /// a sampled controller, and this is twice the cell's substep.
+    pub fn drive(&self) -> VelocityPi {
+        let (kp, ki) = self.gains(0.0);
+        VelocityPi {
+            mass: self.mass,
+            inertia: self.inertia,
+            kp,
+            ki,
+            period: 1e-4,
         }
     }
 }
@@ -63,20 +200,26 @@ pub struct Variability {
     pub speed: (f64, f64),
     /// Tremor amplitude (position, m) and frequency (Hz).
     pub tremor: (f64, f64),
-    /// Initial lateral error per axis, ± m.
+    /// Initial lateral error, radial, up to m.
     pub offset: f64,
-    /// Initial tilt per axis, ± rad.
+    /// Initial tilt, about a random horizontal axis, up to rad.
     pub tilt: f64,
+    /// How far off upright the person's sense of upright is, up to rad: *assumed* 0.5°
+    /// (a person aligning a peg by eye and feel; no study found).
+    pub tilt_sense: f64,
 }
 
 impl Default for Variability {
+    /// Starts over Table I's test range (offsets up to 2 mm, tilts up to 3°), drawn
+    /// radially as a person would place the peg by eye.
     fn default() -> Self {
         Self {
             reaction_delay: (0.06, 0.12),
             speed: (0.6, 1.4),
             tremor: (15e-6, 9.0),
-            offset: 1.0e-3,
-            tilt: 1.0f64.to_radians(),
+            offset: 2.0e-3,
+            tilt: 3.0f64.to_radians(),
+            tilt_sense: 0.5f64.to_radians(),
         }
     }
 }
@@ -129,32 +272,20 @@ impl Rig {
 /// tip, markers to tip) and `Processing::new`'s defaults.
 pub fn processing(rig: &Rig) -> Processing {
     Processing::new(
-        Transform::<Sensor, Tip>::along_z(-hand_config().geometry.peg_length as f32),
+        Transform::<Sensor, Tip>::along_z(-Geometry::default().peg_length as f32),
         rig.marker_to_tip(),
     )
 }
 
-/// The hand: soft where the robot is stiff.
-pub fn hand_config() -> CellConfig {
+/// The physics of a demonstration: the paper's chamfered peg and hole, the HDD gripped
+/// rigidly (the Mini45 and the peg's own stiffness, [`JointParams::sensor_and_peg`]),
+/// held by `hand`.
+pub fn hand_config(hand: &Hand) -> CellConfig {
+    let geometry = Geometry::default();
     CellConfig {
-        joint: JointParams {
-            lateral: 800.0,
-            axial: 3_000.0,
-            tilt: 4.0,
-            twist: 4.0,
-            damping_ratio: 0.8,
-        },
-        servo: ServoParams {
-            latency: 0.01,
-            bandwidth_hz: 6.0,
-        },
-        // The HDD's peg stays sharp, as the person's skill was tuned on (issue 16 retunes
-        // the person): with the paper's 1 mm peg chamfer (Geometry::default) the skill
-        // wedges at 2-3 mm in 15 of 50 demonstrations instead of 7.
-        geometry: crate::physics::geometry::Geometry {
-            peg_chamfer: 0.0,
-            ..Default::default()
-        },
+        geometry,
+        joint: JointParams::sensor_and_peg(&geometry),
+        drive: Drive::VelocityPi(hand.drive()),
         ..CellConfig::default()
     }
 }
@@ -173,10 +304,52 @@ pub struct Demonstration {
     pub duration: f64,
 }
 
+/// What the rig cannot record, kept for tests that compare the learner's estimates with
+/// the truth: never written to a log, never handed to the learning chain.
+#[derive(Clone, Debug, Default)]
+pub struct Truth {
+    /// Sensor-clock time of each step, s (as the wrench samples').
+    pub times: Vec<f64>,
+    /// The person's intended tip twist `[v_x v_y ω_x ω_y]` (tip frame, m/s, rad/s).
+    pub intended: Vec<[f64; 4]>,
+    /// The tip wrench the person reacted to (felt a reaction delay before), tip frame.
+    pub felt: Vec<[f64; 6]>,
+    /// How sure the person was that the peg was in the bore.
+    pub in_bore: Vec<f64>,
+    /// The hand's lateral stiffness, N/m.
+    pub stiffness: Vec<f64>,
+    /// The physics' contacts pushed the peg from opposite sides (two-point contact).
+    pub two_point: Vec<bool>,
+    /// The tip's depth below the hole's top face, m.
+    pub depth: Vec<f64>,
+    /// The peg's tilt from the hole's axis, rad.
+    pub tilt: Vec<f64>,
+    /// The person's reaction delay this trial, s.
+    pub reaction_delay: f64,
+}
+
 fn normal(rng: &mut StdRng) -> f64 {
     let u1: f64 = rng.random_range(f64::EPSILON..1.0);
     let u2: f64 = rng.random_range(0.0..1.0);
     (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+}
+
+/// A point uniformly in the disc of radius `r`.
+fn in_disc(rng: &mut StdRng, r: f64) -> (f64, f64) {
+    let radius = r * rng.random_range(0.0f64..=1.0).sqrt();
+    let angle = rng.random_range(0.0..std::f64::consts::TAU);
+    (radius * angle.cos(), radius * angle.sin())
+}
+
+/// Whether two of `cell`'s contacts push the peg from opposite sides.
+fn two_point(cell: &Cell) -> bool {
+    let contacts = cell.contacts();
+    contacts.iter().enumerate().any(|(i, a)| {
+        contacts[i + 1..].iter().any(|b| {
+            let (na, nb) = (a.contact.normal, b.contact.normal);
+            na.x * nb.x + na.y * nb.y < -0.25 * na.xy().norm() * nb.xy().norm()
+        })
+    })
 }
 
 /// Runs one demonstration: from a random start above the hole until the tip is
@@ -190,28 +363,37 @@ pub fn demonstrate(
     max_duration: f64,
     seed: u64,
 ) -> Result<Demonstration, AlignError> {
+    demonstrate_with_truth(expert, variability, rig, target_depth, max_duration, seed)
+        .map(|(d, _)| d)
+}
+
+/// [`demonstrate`] with what the rig could not record ([`Truth`]), for tests.
+pub fn demonstrate_with_truth(
+    expert: &Expert,
+    variability: &Variability,
+    rig: &Rig,
+    target_depth: f64,
+    max_duration: f64,
+    seed: u64,
+) -> Result<(Demonstration, Truth), AlignError> {
     let mut rng = StdRng::seed_from_u64(seed);
-    let config = hand_config();
+    let hand = Hand::default();
+    let config = hand_config(&hand);
     let length = config.geometry.peg_length;
     let v = variability;
     let delay = rng.random_range(v.reaction_delay.0..=v.reaction_delay.1);
     let speed = rng.random_range(v.speed.0..=v.speed.1);
     let tremor_phase = rng.random_range(0.0..std::f64::consts::TAU);
+    let (x, y) = in_disc(&mut rng, v.offset);
+    let (tilt_x, tilt_y) = in_disc(&mut rng, v.tilt);
+    let tilt_bias = in_disc(&mut rng, v.tilt_sense);
+    let mut activation = 0.0;
     let start_tip = Isometry3::from_parts(
-        Translation3::new(
-            rng.random_range(-v.offset..=v.offset),
-            rng.random_range(-v.offset..=v.offset),
-            1.5e-3,
-        ),
-        UnitQuaternion::from_euler_angles(
-            rng.random_range(-v.tilt..=v.tilt),
-            rng.random_range(-v.tilt..=v.tilt),
-            0.0,
-        ),
+        Translation3::new(x, y, 1.5e-3),
+        UnitQuaternion::from_euler_angles(tilt_x, tilt_y, 0.0),
     );
     let to_sensor = Translation3::new(0.0, 0.0, length);
-    let mut target = start_tip * to_sensor;
-    let mut cell = Cell::new(config, target);
+    let mut cell = Cell::new(config, start_tip * to_sensor);
     cell.advance(0.2); // the hand settles before the trial; bias is taken here
     let bias = cell.sensor_wrench();
 
@@ -230,11 +412,16 @@ pub fn demonstrate(
             rate: 1.0,
         }, // fitted from the sync events below
     };
+    let mut truth = Truth {
+        reaction_delay: delay,
+        ..Truth::default()
+    };
     let mut sync = Vec::new();
     let sensor_time = |t: f64| rig.sensor_clock.0 + t * (1.0 + rig.sensor_clock.1);
     let mocap_time = |t: f64| rig.mocap_clock.0 + t * (1.0 + rig.mocap_clock.1);
     let (mut t, mut next_mocap, mut next_sync) = (0.0f64, 0.0f64, 0.0f64);
     let mut reached = false;
+    let tremor = v.tremor.0 * std::f64::consts::TAU * v.tremor.1;
     while t < max_duration {
         // Record: the motion capture's frames due in this step, then the sensor sample.
         while next_mocap <= t + 1e-12 {
@@ -265,7 +452,8 @@ pub fn demonstrate(
         raw.wrench_times.push(sensor_time(t));
         raw.wrenches.push(measured);
 
-        // The person reacts to what they felt a reaction delay ago, at the tip.
+        // The person reacts to what they felt a reaction delay ago, at the tip, and
+        // knows (from where their hand is) how deep the peg is.
         felt.push_back(measured);
         let sensed = if felt.len() > delay_steps {
             felt.pop_front()
@@ -279,27 +467,48 @@ pub fn demonstrate(
             ))
             .to_array()
             .map(f64::from);
-        let lateral = (tip[0] * tip[0] + tip[1] * tip[1]).sqrt();
-        let yield_gain = expert.force_gain / (1.0 + lateral / expert.stiffening_force);
-        let feed = speed * expert.feed_speed * (1.0 - tip[2] / expert.stop_force).max(0.0);
-        let tremor = v.tremor.0 * std::f64::consts::TAU * v.tremor.1;
+        let depth = cell.insertion_depth();
+        // The rotation (tip frame) that would make the peg upright, as sensed: the
+        // peg's tilt less this trial's bias.
+        let peg = cell.peg_pose().rotation;
+        let upright = (peg.inverse()
+            * UnitQuaternion::rotation_between(&(peg * Vector3::z()), &Vector3::z())
+                .unwrap_or_else(UnitQuaternion::identity)
+            * peg)
+            .scaled_axis();
+        let tilt = [upright.x - tilt_bias.0, upright.y - tilt_bias.1];
+        let [vx, vy, vz, wx, wy] = expert.intended(&tip, depth, speed, tilt);
+        // Co-contraction follows the force the person holds against, felt as the rest.
+        let held = (tip[0] * tip[0] + tip[1] * tip[1] + tip[2] * tip[2]).sqrt();
+        activation += (hand.activation(held) - activation) * (step / hand.activation_time);
+        let (kp, ki) = hand.gains(activation);
+        cell.retune_arm(kp, ki);
         let shake = (std::f64::consts::TAU * v.tremor.1 * t + tremor_phase).cos() * tremor;
-        let linear = Vector3::new(yield_gain * tip[0] + shake, yield_gain * tip[1], -feed);
-        let angular = Vector3::new(
-            expert.moment_gain * tip[3],
-            expert.moment_gain * tip[4],
-            0.0,
+        // The equilibrium moves at the intended twist, taken at the tip and carried to
+        // the sensor origin the drive holds (the HDD is rigid).
+        let reference = cell.arm_reference().unwrap_or(cell.mount_pose());
+        let rotation = reference.rotation;
+        let w_world = rotation * Vector3::new(wx, wy, 0.0);
+        let v_tip_world = rotation * Vector3::new(vx + shake, vy, vz);
+        let tip_to_mount = rotation * Vector3::new(0.0, 0.0, length);
+        cell.command_twist(
+            reference,
+            v_tip_world + w_world.cross(&tip_to_mount),
+            w_world,
         );
-        // The tip's twist moves the hand (at the sensor end) rigidly with it.
-        let tip_pose = target * Translation3::new(0.0, 0.0, -length);
-        let w_world = tip_pose.rotation * angular;
-        let v_tip_world = tip_pose.rotation * linear;
-        let new_tip = Isometry3::from_parts(
-            Translation3::from(tip_pose.translation.vector + v_tip_world * step),
-            UnitQuaternion::from_scaled_axis(w_world * step) * tip_pose.rotation,
+        truth.times.push(sensor_time(t));
+        truth.intended.push([vx + shake, vy, wx, wy]);
+        truth.felt.push(tip);
+        truth.in_bore.push(expert.in_bore(depth));
+        truth.stiffness.push(ki.0);
+        truth.two_point.push(two_point(&cell));
+        truth.depth.push(depth);
+        truth.tilt.push(
+            (cell.peg_pose().rotation * Vector3::z())
+                .z
+                .clamp(-1.0, 1.0)
+                .acos(),
         );
-        target = new_tip * to_sensor;
-        cell.command_mount(target);
         cell.advance(step);
         t += step;
         if cell.insertion_depth() >= target_depth {
@@ -308,12 +517,15 @@ pub fn demonstrate(
         }
     }
     raw.clock = ClockMap::fit(&sync)?;
-    Ok(Demonstration {
-        raw,
-        sync,
-        reached,
-        duration: t,
-    })
+    Ok((
+        Demonstration {
+            raw,
+            sync,
+            reached,
+            duration: t,
+        },
+        truth,
+    ))
 }
 
 /// Writes a demonstration as the rig would have logged it, through the recorder's

@@ -80,6 +80,8 @@ pub struct TeachOptions {
     pub seed: u64,
     /// Output folder (`demos/`, `model.json`, `model-unstructured.json`).
     pub out: PathBuf,
+    /// The K values whose held-out error and BIC are reported beside the fit.
+    pub k_curve: Vec<usize>,
 }
 
 impl Default for TeachOptions {
@@ -95,8 +97,20 @@ impl Default for TeachOptions {
             warp: false,
             seed: 1,
             out: PathBuf::from("out"),
+            k_curve: K_CURVE.to_vec(),
         }
     }
+}
+
+/// One point of the K curve: the held-out error and BIC of a K.
+#[derive(Clone, Debug, PartialEq)]
+pub struct KPoint {
+    /// Components.
+    pub k: usize,
+    /// BIC of the unprojected fit on the training samples (lower is better).
+    pub bic: f64,
+    /// RMS held-out error of `v_x, v_y` of the projected model, mm/s.
+    pub held_out_rms: f64,
 }
 
 /// What teaching produced.
@@ -113,9 +127,14 @@ pub struct Taught {
     pub samples: Vec<JointSample>,
     /// Held-out prediction errors.
     pub held_out: Errors,
+    /// Held-out error and BIC against K.
+    pub k_curve: Vec<KPoint>,
     /// The first held-out demonstration's contact samples, for a Fig. 10-style plot.
     pub held_out_first: Option<Vec<JointSample>>,
 }
+
+/// The K values the curve tries.
+pub const K_CURVE: [usize; 7] = [1, 2, 4, 6, 8, 12, 15];
 
 /// Runs demonstrations `seeds` on both cores; those too short to fit the clocks from
 /// are left out.
@@ -172,6 +191,144 @@ pub fn learn_options(components: usize, reg_covar: f64, seed: u64) -> LearnOptio
     }
 }
 
+/// Fits `processed` on `time_base` with `args`' K and writes the model to `path`
+/// (and the unprojected fit beside it), with its stability report, its held-out error
+/// on `held_out` and the K curve.
+fn fit_and_write(
+    processed: &[Vec<JointSample>],
+    held_out: &[Vec<JointSample>],
+    args: &TeachOptions,
+    path: &Path,
+) -> Result<Taught, Error> {
+    let time_base = if args.warp {
+        TimeBase::Warped
+    } else {
+        TimeBase::Resampled
+    };
+    let prepared = prepare(processed, time_base)?;
+    println!(
+        "{} demonstrations, each {} onto {} samples (DTW reference: demonstration {}; mean DTW cost {:.1}), {} samples in all",
+        prepared.demonstrations,
+        match time_base {
+            TimeBase::Warped => "DTW-warped",
+            TimeBase::Resampled => "resampled in time",
+        },
+        prepared.reference_length,
+        prepared.reference,
+        prepared.mean_dtw_cost,
+        prepared.samples.len()
+    );
+    let options = learn_options(args.components, args.reg_covar, args.seed);
+    let learned = learn(&prepared.samples, &options, &mut |_| {})?;
+    let fit = &learned.fit;
+    println!(
+        "fitted K = {}: mean log-likelihood {:.3}, converged {}",
+        fit.mixture.len(),
+        fit.mean_log_likelihood,
+        fit.converged
+    );
+    let dir = path.parent().unwrap_or(Path::new("."));
+    std::fs::create_dir_all(dir).map_err(io(dir))?;
+    let settings = StabilitySettings::default();
+    let feed = FeedLaw::default();
+    let source = format!(
+        "learned from {} simulated demonstrations (seeds {}..)",
+        processed.len(),
+        args.seed,
+    );
+    let plain = ModelFile::new(
+        format!("{source}: {}, not projected", learned.settings),
+        fit.mixture.clone(),
+    );
+    let stem = path.file_stem().and_then(|s| s.to_str()).unwrap_or("model");
+    let plain_path = dir.join(format!("{stem}-unstructured.json"));
+    plain.save(&plain_path)?;
+    let (plain_report, _) = report::stability(&plain.compile(&plain_path)?, &feed, &settings);
+    println!(
+        "unstructured fit: Theorem 1 {} ({})",
+        if plain_report.holds() {
+            "holds"
+        } else {
+            "NOT shown"
+        },
+        plain_path.display()
+    );
+    let gmr = learned.save(&source, path)?;
+    let (stability, text) = report::stability(&gmr, &feed, &settings);
+    println!(
+        "\nmodel {} (projected onto Theorem 1's structure):",
+        path.display()
+    );
+    print!("{text}");
+    let mut errors = Errors::default();
+    for samples in held_out {
+        errors.add(&gmr, samples);
+    }
+    println!(
+        "held-out prediction error of v_x, v_y over {} demonstrations: {}",
+        held_out.len(),
+        errors.summary()
+    );
+    let k_curve = k_curve(&prepared.samples, held_out, args);
+    println!(
+        "\nK against held-out error (the fitted K is {}):",
+        args.components
+    );
+    for p in &k_curve {
+        println!(
+            "  K = {:>2}: held-out RMS {:.3} mm/s, BIC {:.4e}",
+            p.k, p.held_out_rms, p.bic
+        );
+    }
+    Ok(Taught {
+        gmr,
+        model_path: path.to_path_buf(),
+        stable: stability.holds(),
+        mixture: learned.mixture,
+        samples: prepared.samples,
+        held_out: errors,
+        k_curve,
+        held_out_first: held_out.first().cloned(),
+    })
+}
+
+/// Held-out error and BIC for each K of `args.k_curve`, fitted to `samples` (a K whose
+/// fit fails is left out, and said).
+fn k_curve(
+    samples: &[JointSample],
+    held_out: &[Vec<JointSample>],
+    args: &TeachOptions,
+) -> Vec<KPoint> {
+    let mut curve = Vec::new();
+    for &k in &args.k_curve {
+        let options = learn_options(k, args.reg_covar, args.seed);
+        let fitted = learn(samples, &options, &mut |_| {})
+            .map_err(|e| e.to_string())
+            .and_then(|learned| {
+                let gmr = CellGmr::compile(&learned.mixture).map_err(|e| format!("{e:?}"))?;
+                Ok((learned, gmr))
+            });
+        match fitted {
+            Ok((learned, gmr)) => {
+                let mut errors = Errors::default();
+                for s in held_out {
+                    errors.add(&gmr, s);
+                }
+                let rms = (errors.values.iter().map(|e| e * e).sum::<f64>()
+                    / errors.values.len().max(1) as f64)
+                    .sqrt();
+                curve.push(KPoint {
+                    k,
+                    bic: host::learn::gmm::bic(learned.fit.mean_log_likelihood, samples.len(), k),
+                    held_out_rms: rms,
+                });
+            }
+            Err(e) => println!("  K = {k}: not fitted: {e}"),
+        }
+    }
+    curve
+}
+
 /// Teaches: demonstrations, logs, learning, model, stability, held-out error; says
 /// what it does on standard output.
 pub fn teach(args: &TeachOptions) -> Result<Taught, Error> {
@@ -195,103 +352,24 @@ pub fn teach(args: &TeachOptions) -> Result<Taught, Error> {
         demos_dir.display(),
         logs_start.elapsed().as_secs_f64()
     );
-    // Only successful demonstrations teach (a person who jammed would redo the trial,
-    // and the operator leave that log out).
+    let processed = reached_samples(&taught, &taught_logs);
+    let held = demonstrations(args.seed + args.demos..args.seed + args.demos + args.held_out)?;
+    let held_logs = through_logs(&held, &rig, &demos_dir)?;
+    let held_out = reached_samples(&held, &held_logs);
+
+    fit_and_write(&processed, &held_out, args, &args.out.join("model.json"))
+}
+
+/// The contact samples of the demonstrations that went in (a person who jammed would
+/// redo the trial, and the operator leave that log out); a log the chain cannot
+/// process is said and left out.
+fn reached_samples(demos: &[(u64, Demonstration)], logs: &[Log]) -> Vec<Vec<JointSample>> {
     let mut processed = Vec::new();
-    for ((seed, _), log) in taught
-        .iter()
-        .zip(&taught_logs)
-        .filter(|((_, d), _)| d.reached)
-    {
+    for ((seed, _), log) in demos.iter().zip(logs).filter(|((_, d), _)| d.reached) {
         match contact_samples(log) {
             Ok(samples) => processed.push(samples),
             Err(e) => println!("  demonstration {seed} skipped: {e}"),
         }
     }
-    let time_base = if args.warp {
-        TimeBase::Warped
-    } else {
-        TimeBase::Resampled
-    };
-    let prepared = prepare(&processed, time_base)?;
-    println!(
-        "{} demonstrations, each {} onto {} samples (DTW reference: demonstration {}; mean DTW cost {:.1}), {} samples in all",
-        prepared.demonstrations,
-        match time_base {
-            TimeBase::Warped => "DTW-warped",
-            TimeBase::Resampled => "resampled in time",
-        },
-        prepared.reference_length,
-        prepared.reference,
-        prepared.mean_dtw_cost,
-        prepared.samples.len()
-    );
-    let options = learn_options(args.components, args.reg_covar, args.seed);
-    let learned = learn(&prepared.samples, &options, &mut |_| {})?;
-    let fit = &learned.fit;
-    println!(
-        "fitted K = {}: mean log-likelihood {:.3}, converged {}",
-        fit.mixture.len(),
-        fit.mean_log_likelihood,
-        fit.converged
-    );
-
-    std::fs::create_dir_all(&args.out).map_err(io(&args.out))?;
-    let settings = StabilitySettings::default();
-    let feed = FeedLaw::default();
-    let source = format!(
-        "learned from {} simulated demonstrations (seeds {}..)",
-        processed.len(),
-        args.seed,
-    );
-    let plain = ModelFile::new(
-        format!("{source}: {}, not projected", learned.settings),
-        fit.mixture.clone(),
-    );
-    let plain_path = args.out.join("model-unstructured.json");
-    plain.save(&plain_path)?;
-    let (plain_report, _) = report::stability(&plain.compile(&plain_path)?, &feed, &settings);
-    println!(
-        "unstructured fit: Theorem 1 {} ({})",
-        if plain_report.holds() {
-            "holds"
-        } else {
-            "NOT shown"
-        },
-        plain_path.display()
-    );
-    let path = args.out.join("model.json");
-    let gmr = learned.save(&source, &path)?;
-    let (stability, text) = report::stability(&gmr, &feed, &settings);
-    println!(
-        "\nmodel {} (projected onto Theorem 1's structure):",
-        path.display()
-    );
-    print!("{text}");
-
-    // Held-out demonstrations: the demonstrated corrective velocity against the model's.
-    let held = demonstrations(args.seed + args.demos..args.seed + args.demos + args.held_out)?;
-    let held_logs = through_logs(&held, &rig, &demos_dir)?;
-    let mut errors = Errors::default();
-    let mut held_out_first = None;
-    for (_, log) in held.iter().zip(&held_logs).filter(|((_, d), _)| d.reached) {
-        if let Ok(samples) = contact_samples(log) {
-            errors.add(&gmr, &samples);
-            held_out_first.get_or_insert(samples);
-        }
-    }
-    println!(
-        "\nheld-out prediction error of v_x, v_y over {} demonstrations: {}",
-        held.iter().filter(|(_, d)| d.reached).count(),
-        errors.summary()
-    );
-    Ok(Taught {
-        gmr,
-        model_path: path,
-        stable: stability.holds(),
-        mixture: learned.mixture,
-        samples: prepared.samples,
-        held_out: errors,
-        held_out_first,
-    })
+    processed
 }

@@ -57,7 +57,9 @@ fn a_simulated_demonstration_reads_back_from_its_log_at_recording_resolution() {
     let dp = max(&mut raw.poses.iter().zip(&d.raw.poses).map(|(a, b)| {
         (a.position - b.position).norm() + (a.rotation.matrix() - b.rotation.matrix()).norm()
     }));
-    assert!(dp <= 1e-12, "poses differ by {dp}");
+    // A rotation matrix through a unit quaternion and back: rounding of order 1e-12
+    // (3.8e-12 measured), far under the marker noise (5 µm).
+    assert!(dp <= 1e-10, "poses differ by {dp}");
 
     println!("log vs memory: times {dt:.1e} s, wrenches {dw:.1e} relative, poses {dp:.1e}");
 
@@ -81,5 +83,15 @@ fn a_simulated_demonstration_reads_back_from_its_log_at_recording_resolution() {
         "processed: {} samples, tip wrench within {dw_tip:.1e}, tip velocity within {dv_tip:.1e}",
         a.len()
     );
-    assert!(dw_tip < 1e-4 && dv_tip < 1e-5, "{dw_tip} {dv_tip}");
+    // The µs board times move each wrench sample by up to 0.5 µs on the common base,
+    // so the interpolated wrench differs by up to that times the wrench's fastest rate
+    // (the stiff chain's contact impacts), besides f32's rounding.
+    let fastest = b
+        .windows(2)
+        .flat_map(|w| (0..6).map(move |c| (w[1][c] - w[0][c]).abs() * 1e3))
+        .fold(0.0f64, f64::max);
+    assert!(
+        dw_tip < 1e-4 + 2.0 * 0.5e-6 * fastest && dv_tip < 1e-5,
+        "{dw_tip} {dv_tip} (fastest wrench rate {fastest:.0} per s)"
+    );
 }

@@ -1,6 +1,7 @@
-//! The simulated demonstrator: a person with a hidden compliant skill inserts the HDD
-//! peg in the physics; what the rig records goes through the learning pipeline, and
-//! the fit recovers the skill's character.
+//! The simulated demonstrator: a person with a hidden skill that depends on the contact
+//! state, holding the HDD in a hand with mass, stiffness and damping, inserts the peg
+//! in the physics; what the rig records goes through the learning pipeline, and the
+//! fit recovers the skill's character.
 use host::learn::gmm::{self, FitOptions};
 use host::learn::pipeline::process;
 use host::learn::structure::theorem1_structure;
@@ -10,14 +11,16 @@ use shared::admittance::FeedLaw;
 use shared::frames::{Tip, Wrench};
 use shared::gmr::CellGmr;
 use shared::stability::check;
-use tools::demonstrator::{Expert, Rig, Variability, demonstrate, processing};
+use tools::demonstrator::{
+    Expert, Hand, Rig, Variability, demonstrate, demonstrate_with_truth, processing,
+};
 
 #[test]
 fn the_demonstrator_inserts_and_the_fit_learns_a_stable_model_that_predicts_it() {
     let (expert, variability, rig) = (Expert::default(), Variability::default(), Rig::default());
     let processing = processing(&rig);
     let mut demos = Vec::new();
-    for seed in 0..6 {
+    for seed in 0..10 {
         let d = demonstrate(&expert, &variability, &rig, 20e-3, 8.0, seed).expect("clocks fit");
         eprintln!(
             "demo {seed}: reached {} in {:.2} s, {} wrench and {} pose samples",
@@ -26,9 +29,13 @@ fn the_demonstrator_inserts_and_the_fit_learns_a_stable_model_that_predicts_it()
             d.raw.wrenches.len(),
             d.raw.poses.len()
         );
-        assert!(d.reached, "demo {seed}: the person inserts the peg");
-        demos.push(process(&d.raw, &processing).expect("processes"));
+        if d.reached {
+            demos.push(process(&d.raw, &processing).expect("processes"));
+        }
     }
+    // Starts up to 3° and 2 mm off wedge some trials at the bore's entrance, which the
+    // person redoes (35 of 50 went in at seeds 1..=50); most go in.
+    assert!(demos.len() >= 5, "{} of 10 went in", demos.len());
     // As `teach` does: equal weight per demonstration by time normalisation onto the
     // DTW reference's length, then the fit and Theorem 1's structure.
     let aligned = align_demonstrations(&demos, 0.1).expect("aligns");
@@ -58,10 +65,11 @@ fn the_demonstrator_inserts_and_the_fit_learns_a_stable_model_that_predicts_it()
 
     // The skill is recovered in behaviour: on demonstrations the fit never saw, the
     // model's lateral velocity (v_x and v_y pooled) follows the person's. Loosely: the
-    // person reacts to the wrench of 60–120 ms before and trembles, so the wrench now
-    // explains only part of the velocity now (measured r = 0.39; single EM runs from
-    // other seeds reach other local optima, r 0.15–0.39); by chance |r| would
-    // be about 1/√n ≈ 0.01, so r > 0.15 is far from chance and well below the measure.
+    // person reacts to the wrench of 60–120 ms before, trembles, and the velocity holds
+    // the hand's passive give and the bore's constraint besides, so the wrench now
+    // explains little of the velocity now (measured r = 0.09 with the hand of mass,
+    // stiffness and damping; 0.39 with the earlier one-damper person); by chance |r|
+    // would be about 1/√n ≈ 0.007, so r > 0.05 is far from chance.
     let (mut demo, mut model) = (Vec::new(), Vec::new());
     for seed in 100..103 {
         let held = demonstrate(&expert, &variability, &rig, 20e-3, 8.0, seed).expect("clocks fit");
@@ -82,9 +90,80 @@ fn the_demonstrator_inserts_and_the_fit_learns_a_stable_model_that_predicts_it()
         demo.len()
     );
     assert!(
-        demo.len() > 1000 && r > 0.15,
+        demo.len() > 1000 && r > 0.05,
         "correlation {r} over {} values",
         demo.len()
+    );
+}
+
+#[test]
+fn the_persons_intended_admittance_differs_by_contact_state() {
+    let expert = Expert::default();
+    // The same felt wrench, a lateral force and a moment, on the chamfer and in the bore.
+    let felt = [1.0, 0.0, 2.0, 0.02, 0.0, 0.0];
+    let chamfer = expert.intended(&felt, 0.5e-3, 1.0, [0.0, 0.0]);
+    let bore = expert.intended(&felt, 6e-3, 1.0, [0.0, 0.0]);
+    let (lateral, turn) = (|v: &[f64; 5]| v[0] / felt[0], |v: &[f64; 5]| v[3] / felt[3]);
+    assert!(
+        lateral(&chamfer) > 5.0 * lateral(&bore),
+        "lateral yield: chamfer {:.2e}, bore {:.2e} m/s/N",
+        lateral(&chamfer),
+        lateral(&bore)
+    );
+    assert!(
+        turn(&bore) > 1.5 * turn(&chamfer),
+        "turn with the moment: chamfer {:.3}, bore {:.3} rad/s/N·m",
+        turn(&chamfer),
+        turn(&bore)
+    );
+
+    // And in the physics: over demonstrations, the person's intended lateral admittance
+    // (their intended lateral velocity over the lateral force they reacted to) while
+    // the physics has the peg in two-point contact in the bore is not the one on the
+    // chamfer, and the hand they hold it in stiffens with the force.
+    let (variability, rig) = (Variability::default(), Rig::default());
+    let (mut on_chamfer, mut in_two_point) = ((0.0, 0.0), (0.0, 0.0));
+    let mut stiffness = (f64::INFINITY, 0.0f64);
+    for seed in 0..4 {
+        let (_, truth) =
+            demonstrate_with_truth(&expert, &variability, &rig, 20e-3, 8.0, seed).expect("runs");
+        for i in 0..truth.times.len() {
+            let f = &truth.felt[i];
+            let fv = f[0] * truth.intended[i][0] + f[1] * truth.intended[i][1];
+            let ff = f[0] * f[0] + f[1] * f[1];
+            if ff < 0.01 {
+                continue;
+            }
+            if truth.two_point[i] && truth.depth[i] > 3e-3 {
+                in_two_point.0 += fv;
+                in_two_point.1 += ff;
+            } else if truth.depth[i] < 1.5e-3 && !truth.two_point[i] {
+                on_chamfer.0 += fv;
+                on_chamfer.1 += ff;
+            }
+            stiffness = (
+                stiffness.0.min(truth.stiffness[i]),
+                stiffness.1.max(truth.stiffness[i]),
+            );
+        }
+    }
+    let (chamfer, two_point) = (on_chamfer.0 / on_chamfer.1, in_two_point.0 / in_two_point.1);
+    eprintln!(
+        "intended lateral admittance: chamfer {chamfer:.2e}, two-point {two_point:.2e} m/s/N; hand stiffness {:.0}–{:.0} N/m",
+        stiffness.0, stiffness.1
+    );
+    assert!(
+        on_chamfer.1 > 0.0 && in_two_point.1 > 0.0,
+        "both states occur"
+    );
+    assert!(
+        chamfer > 3.0 * two_point,
+        "chamfer {chamfer:.2e}, two-point {two_point:.2e}"
+    );
+    let hand = Hand::default();
+    assert!(
+        stiffness.0 < 0.5 * (hand.stiffness.0 + hand.stiffness.1) && stiffness.1 > 1000.0,
+        "the hand's stiffness spans {stiffness:?}"
     );
 }
 

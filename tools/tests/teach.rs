@@ -12,6 +12,8 @@ fn teach_writes_a_stable_model_and_reports_the_held_out_error() {
             "2",
             "--components",
             "3",
+            "--k-curve",
+            "1,3",
             "--out",
         ])
         .arg(&dir)
@@ -58,7 +60,11 @@ fn teach_writes_a_stable_model_and_reports_the_held_out_error() {
     let mut errors = host::learn::eval::Errors::default();
     for seed in [9u64, 10] {
         let path = dir.join("demos").join(format!("demo-{seed}.log"));
-        if let Ok(samples) = host::teach::contact_samples_of(&path) {
+        let log = host::record::read_log(&path).expect("reads");
+        if !went_in(&log) {
+            continue; // the person redid it; teach leaves it out
+        }
+        if let Ok(samples) = host::teach::contact_samples(&log) {
             errors.add(&gmr, &samples);
         }
     }
@@ -93,5 +99,47 @@ fn teach_writes_a_stable_model_and_reports_the_held_out_error() {
         refit.provenance.contains("8 demonstration logs"),
         "{}",
         refit.provenance
+    );
+}
+
+/// Whether the demonstration in `log` went in, as its closing summary records (what
+/// the operator knows of a demonstration besides the log's streams).
+fn went_in(log: &host::record::Log) -> bool {
+    log.records.iter().any(|r| {
+        matches!(r, host::record::Record::End { summary, .. } if summary.contains("reached true"))
+    })
+}
+
+#[test]
+fn the_model_is_fitted_to_what_the_logs_hold_and_nothing_else() {
+    // The learner is never handed the person's hidden skill or hand: the samples the
+    // mixture was fitted to are exactly the ones the learning chain makes from the
+    // demonstration logs on disk (those that went in), read back and processed with
+    // the geometry their headers record.
+    let dir = std::env::temp_dir().join(format!("teach-logs-only-{}", std::process::id()));
+    let options = tools::teach::TeachOptions {
+        demos: 6,
+        held_out: 1,
+        components: 2,
+        seed: 11,
+        out: dir.clone(),
+        k_curve: vec![],
+        ..Default::default()
+    };
+    let taught = tools::teach::teach(&options).expect("teaches");
+    let mut from_logs = Vec::new();
+    for seed in 11..17u64 {
+        let log = host::record::read_log(&dir.join("demos").join(format!("demo-{seed}.log")))
+            .expect("reads");
+        if went_in(&log) {
+            from_logs.push(host::teach::contact_samples(&log).expect("processes"));
+        }
+    }
+    let prepared =
+        host::teach::prepare(&from_logs, host::teach::TimeBase::Resampled).expect("pools");
+    assert!(!prepared.samples.is_empty());
+    assert_eq!(
+        prepared.samples, taught.samples,
+        "the fitted samples are the logs' and only the logs'"
     );
 }

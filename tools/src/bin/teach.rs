@@ -32,6 +32,9 @@ struct Args {
     /// Output folder.
     #[arg(long, default_value = "out")]
     out: PathBuf,
+    /// The K values whose held-out error and BIC are reported (comma-separated).
+    #[arg(long, value_delimiter = ',', default_values_t = tools::teach::K_CURVE)]
+    k_curve: Vec<usize>,
 }
 
 fn main() -> ExitCode {
@@ -44,6 +47,7 @@ fn main() -> ExitCode {
         warp: a.warp,
         seed: a.seed,
         out: a.out,
+        k_curve: a.k_curve,
     };
     match teach(&options) {
         Ok(taught) if taught.stable => ExitCode::SUCCESS,

@@ -98,6 +98,23 @@ impl Arm {
         self.reference_angular = angular;
     }
 
+    /// New gains `K_P`, `K_I` from the next sample on, for an arm end at `pose`: a
+    /// person's co-contraction, which changes the stiffness about the force held, not
+    /// the force (Franklin & Milner 2003). `x_c` moves along its error so that
+    /// `K_I (x − x_c)` is what it was.
+    pub(super) fn retune(&mut self, pose: &Isometry3<f64>, kp: (f64, f64), ki: (f64, f64)) {
+        let ratio = |old: f64, new: f64| if new > 0.0 { old / new } else { 1.0 };
+        let (linear, angular) = (ratio(self.params.ki.0, ki.0), ratio(self.params.ki.1, ki.1));
+        let e_p = self.reference.translation.vector - pose.translation.vector;
+        let e_r = (self.reference.rotation * pose.rotation.inverse()).scaled_axis();
+        self.reference = Isometry3::from_parts(
+            Translation3::from(pose.translation.vector + e_p * linear),
+            UnitQuaternion::from_scaled_axis(e_r * angular) * pose.rotation,
+        );
+        self.params.kp = kp;
+        self.params.ki = ki;
+    }
+
     /// The reference pose `x_c` now.
     pub(super) fn reference(&self) -> Isometry3<f64> {
         self.reference

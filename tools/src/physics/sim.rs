@@ -453,6 +453,20 @@ impl Cell {
         }
     }
 
+    /// New gains `K_P` (N·s/m, N·m·s/rad) and `K_I` (N/m, N·m/rad) for a
+    /// [`Drive::VelocityPi`] arm, from its next sample on: a hand that stiffens about
+    /// the force it holds (the reference moves so the spring's force is unchanged).
+    /// Returns false (and does nothing) on a servo.
+    pub fn retune_arm(&mut self, kp: (f64, f64), ki: (f64, f64)) -> bool {
+        match self.arm.as_mut() {
+            Some(arm) => {
+                arm.retune(&self.servo.pose, kp, ki);
+                true
+            }
+            None => false,
+        }
+    }
+
     /// The reference pose `x_c` of a [`Drive::VelocityPi`] arm.
     pub fn arm_reference(&self) -> Option<Isometry3<f64>> {
         self.arm.as_ref().map(Arm::reference)

@@ -53,6 +53,9 @@ pub enum TeachError {
     /// The fit failed.
     #[error("the fit: {0}")]
     Fit(#[from] FitError),
+    /// The hand's give could not be estimated from the demonstrations.
+    #[error(transparent)]
+    Intent(#[from] crate::learn::intent::IntentError),
     /// The model could not be written or the cell could not run it.
     #[error(transparent)]
     Model(#[from] ModelError),

@@ -41,7 +41,13 @@ fn a_reduced_demo_runs_end_to_end_and_writes_its_report() {
             assert_eq!(row.summary.failures.values().sum::<usize>(), 1);
         }
     }
-    for f in ["table1.md", "table1.json", "fig10.png", "success.png"] {
+    for f in [
+        "table1.md",
+        "table1.json",
+        "fig10.png",
+        "success.png",
+        "success-tilt.png",
+    ] {
         let path = out.join(f);
         assert!(
             std::fs::metadata(&path)

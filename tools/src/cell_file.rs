@@ -39,8 +39,9 @@ pub struct VirtualCell {
     pub robot: RobotProfile,
     /// How the starts of Table I's conditions are drawn.
     pub draw: MisalignmentDraw,
-    /// Table I's four conditions, (a) to (d), with this cell's bounds.
-    pub conditions: [Condition; 4],
+    /// Table I's four conditions, (a) to (d), and (e) beyond the paper, with this
+    /// cell's bounds.
+    pub conditions: [Condition; 5],
 }
 
 impl VirtualCell {
@@ -215,7 +216,7 @@ struct IntegrationSection {
     substep_us: f64,
 }
 
-/// `[misalignment]`: the draw and Table I's four conditions.
+/// `[misalignment]`: the draw, Table I's four conditions and (e) beyond the paper.
 #[derive(Clone, Debug, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct MisalignmentSection {
@@ -224,6 +225,7 @@ struct MisalignmentSection {
     b: Bounds,
     c: Bounds,
     d: Bounds,
+    e: Bounds,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
@@ -421,7 +423,13 @@ impl CellFile {
             );
         }
         let d = &self.misalignment;
-        for (name, b) in [("a", &d.a), ("b", &d.b), ("c", &d.c), ("d", &d.d)] {
+        for (name, b) in [
+            ("a", &d.a),
+            ("b", &d.b),
+            ("c", &d.c),
+            ("d", &d.d),
+            ("e", &d.e),
+        ] {
             let offset = format!("misalignment.{name}.offset_mm");
             if c.non_negative(&offset, b.offset_mm) && hole {
                 c.at_most(
@@ -464,7 +472,7 @@ impl CellFile {
             (ProfileName::J519, ms) => RobotProfile::j519(Duration::from_millis(ms.unwrap_or(8))),
         };
         let d = &self.misalignment;
-        let bounds = [&d.a, &d.b, &d.c, &d.d];
+        let bounds = [&d.a, &d.b, &d.c, &d.d, &d.e];
         let conditions = std::array::from_fn(|i| Condition {
             offset_mm: bounds[i].offset_mm,
             tilt_deg: bounds[i].tilt_deg,

@@ -11,7 +11,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use host::controller::{FeedSchedule, InsertionSettings, SearchSettings};
-use host::learn::structure::{AdmittanceCap, cap_admittance};
+use host::learn::structure::{AdmittanceCap, cap_each};
 use host::loop_settings::LoopSettings;
 use host::model::ModelFile;
 use host::plot::{Series, panels};
@@ -217,13 +217,16 @@ pub use crate::trials::{CONDITIONS, Condition};
 /// until the feed row passes). The last two are beyond the paper: the capped model
 /// with a feed scheduled by depth at its own speeds ([`FeedSchedule::FAST`], which the
 /// feed row does not hold), and with a spiral search when the tip lands on the top
-/// face ([`SearchSettings::CHAMFER_1MM`]).
-pub const CONTROLLERS: [&str; 7] = [
+/// face ([`SearchSettings::CHAMFER_1MM`]). The intended-velocity model is beyond the
+/// paper too: fitted to the same logs with the hand's give removed
+/// (`host::learn::intent`), capped as the capped model.
+pub const CONTROLLERS: [&str; 8] = [
     "feed only, the paper's feed",
     "feed only, derived feed",
     "constant admittance (K = 1, capped), derived feed",
     "learned GMR (K = 15), as learned, the paper's feed",
     "learned GMR (K = 15), capped, derived feed",
+    "learned GMR from the intended velocity (K = 15), capped, derived feed",
     "learned GMR, capped, scheduled feed",
     "learned GMR, capped, spiral search, derived feed",
 ];
@@ -249,6 +252,7 @@ const FEEDS: [Feed; CONTROLLERS.len()] = [
     Feed::Derived,
     Feed::Derived,
     Feed::Paper,
+    Feed::Derived,
     Feed::Derived,
     Feed::Scheduled,
     Feed::Derived,
@@ -530,7 +534,9 @@ fn markdown(rows: &[Row], options: &DemoOptions, derived_feed: &FeedLaw) -> Stri
         );
     }
     for c in &CONDITIONS {
-        let (rate, cycle, f, m) = c.paper;
+        let Some((rate, cycle, f, m)) = c.paper else {
+            continue;
+        };
         let _ = writeln!(
             md,
             "| {} | {} | – | **the paper** | {rate:.0} | – | {cycle:.1} | {f:.2} | {m:.3} | – | – |",
@@ -624,8 +630,8 @@ fn json(rows: &[Row], sweeps: &[SweepPoint], options: &DemoOptions) -> serde_jso
                 "starts_in_capture": s.starts_in_capture,
                 "capture_rate": s.capture_rate(),
                 "expected_capture_rate": 100.0 * cell.draw.share_within(c.offset_mm * 1e-3, capture),
-                "paper": { "success_rate": c.paper.0, "cycle_time_s": c.paper.1,
-                           "contact_force_n": c.paper.2, "contact_torque_nm": c.paper.3 },
+                "paper": c.paper.map(|p| serde_json::json!({ "success_rate": p.0, "cycle_time_s": p.1,
+                           "contact_force_n": p.2, "contact_torque_nm": p.3 })),
                 "per_trial": r.trials.iter().map(|t| serde_json::json!({
                     "offset_mm": t.start.offset.map(|x| x * 1e3),
                     "tilt_deg": t.start.tilt.map(f64::to_degrees),
@@ -693,18 +699,36 @@ fn force_torque_plot(trial: &CellTrial, title: &str, path: &Path) -> Result<(), 
     )
 }
 
-/// Success rate against the radial start offset, every condition pooled, per controller.
-fn success_plot(rows: &[Row], options: &DemoOptions, path: &Path) -> Result<(), String> {
+/// What a success plot bins the starts by.
+#[derive(Clone, Copy)]
+enum StartMeasure {
+    /// The radial offset, mm.
+    Offset,
+    /// The tilt of the peg's axis, degrees.
+    Tilt,
+}
+
+/// Success rate against the start's radial offset or tilt, every condition pooled, per
+/// controller.
+fn success_plot(
+    rows: &[Row],
+    options: &DemoOptions,
+    measure: StartMeasure,
+    path: &Path,
+) -> Result<(), String> {
     let depth = INSERTION_DEPTH - options.depth_tolerance;
     let capture = capture_range(&options.cell.physics.geometry);
-    const BIN_MM: f64 = 0.5;
+    let (bin, of): (f64, fn(&CellTrial) -> f64) = match measure {
+        StartMeasure::Offset => (0.5, |t| t.start.radial() * 1e3),
+        StartMeasure::Tilt => (1.0, |t| t.start.tilt_angle().to_degrees()),
+    };
     let series: Vec<Series> = CONTROLLERS
         .iter()
         .map(|name| {
-            let mut bins = [(0usize, 0usize); 6];
+            let mut bins = [(0usize, 0usize); 10];
             for r in rows.iter().filter(|r| r.controller == *name) {
                 for t in &r.trials {
-                    let b = ((t.start.radial() * 1e3 / BIN_MM) as usize).min(bins.len() - 1);
+                    let b = ((of(t) / bin) as usize).min(bins.len() - 1);
                     bins[b].1 += 1;
                     bins[b].0 += usize::from(t.inserted(depth));
                 }
@@ -715,20 +739,25 @@ fn success_plot(rows: &[Row], options: &DemoOptions, path: &Path) -> Result<(), 
                     .iter()
                     .enumerate()
                     .filter(|(_, (_, n))| *n > 0)
-                    .map(|(b, (ok, n))| ((b as f64 + 0.5) * BIN_MM, 100.0 * *ok as f64 / *n as f64))
+                    .map(|(b, (ok, n))| ((b as f64 + 0.5) * bin, 100.0 * *ok as f64 / *n as f64))
                     .collect(),
             }
         })
         .collect();
-    panels(
-        path,
-        &format!(
-            "Success rate against the radial start offset (all conditions; capture range {:.3} mm)",
-            capture * 1e3
+    let (title, axis) = match measure {
+        StartMeasure::Offset => (
+            format!(
+                "Success rate against the radial start offset (all conditions; capture range {:.3} mm)",
+                capture * 1e3
+            ),
+            "radial offset at the start (mm, 0.5 mm bins)",
         ),
-        "radial offset at the start (mm, 0.5 mm bins)",
-        &[("success (%)", series)],
-    )
+        StartMeasure::Tilt => (
+            "Success rate against the start tilt (all conditions)".to_string(),
+            "tilt of the peg's axis at the start (°, 1° bins)",
+        ),
+    };
+    panels(path, &title, axis, &[("success (%)", series)])
 }
 
 /// The models the table runs, one per controller, and what teaching produced.
@@ -751,7 +780,7 @@ fn teach_models(options: &DemoOptions) -> Result<Models, Error> {
     };
     println!("== teaching: {} simulated demonstrations", options.demos);
     let taught = teach(&teach_options)?;
-    if !taught.stable {
+    if !taught.stable() {
         return Err(DemoError::Unstable(
             "the learned model fails Theorem 1".into(),
         ));
@@ -764,8 +793,9 @@ fn teach_models(options: &DemoOptions) -> Result<Models, Error> {
     let paper_feed = FeedLaw::default();
     let derived_feed = host::delay_check::derived_feed(&loops, margin, paper_feed)?;
     let pooled = learn_options(1, teach_options.reg_covar, options.seed);
-    let single = host::teach::learn(&taught.samples, &pooled, &mut |_| {})?.mixture;
-    let (as_learned, text) = host::report::delay(&taught.gmr, &paper_feed, &loop_settings)?;
+    let single = host::teach::learn(&taught.recorded.samples, &pooled, &mut |_| {})?.mixture;
+    let (as_learned, text) =
+        host::report::delay(&taught.recorded.gmr, &paper_feed, &loop_settings)?;
     println!(
         "\nthe learned model on {}:\n{text}",
         options.cell.robot.name()
@@ -798,7 +828,12 @@ fn teach_models(options: &DemoOptions) -> Result<Models, Error> {
     let capped = save(
         &out.join("model-capped.json"),
         "the learned model within the loop's admittance cap",
-        held_to_the_check(&taught.mixture, cap, &derived_feed, &loop_settings)?,
+        held_to_the_check(&taught.recorded.mixture, cap, &derived_feed, &loop_settings)?,
+    )?;
+    let intended = save(
+        &out.join("model-intended-capped.json"),
+        "the model learned from the intended velocity within the loop's admittance cap",
+        held_to_the_check(&taught.intended.mixture, cap, &derived_feed, &loop_settings)?,
     )?;
     let (capped_check, text) = host::report::delay(&capped, &derived_feed, &loop_settings)?;
     println!(
@@ -828,8 +863,9 @@ fn teach_models(options: &DemoOptions) -> Result<Models, Error> {
         feed_only()?,
         feed_only()?,
         single,
-        taught.gmr.clone(),
+        taught.recorded.gmr.clone(),
         capped.clone(),
+        intended,
         capped.clone(),
         capped,
     ];
@@ -840,52 +876,53 @@ fn teach_models(options: &DemoOptions) -> Result<Models, Error> {
     })
 }
 
-/// `mixture` within `cap`, the cap lowered until the delay check passes the result:
-/// capping a block's norm bounds its eigenvalues, but a skew block's loop margin is
-/// smaller than its eigenvalues' moduli say, and the GMR's slope between components
-/// can exceed every component's. Each round lowers an axis's cap by the shortfall the
-/// check measured (98 % of it, so a figure landing on the cap in f32 clears it).
+/// `mixture` within `cap`, each component's cap lowered until the delay check passes
+/// the result: capping a block's norm bounds its eigenvalues, but a skew block's loop
+/// margin is smaller than its eigenvalues' moduli say, and the GMR's slope between
+/// components can exceed every component's. Each round lowers the cap of each failing
+/// component's axis by the shortfall the check measured (98 % of it, so a figure
+/// landing on the cap in f32 clears it); a block the check finds pushing (margin 0:
+/// an eigenvalue below zero, which no scaling repairs, in practice f32 rounding of a
+/// block near zero) is zeroed in that component alone; a failing blend or Jacobian
+/// lowers every component's cap.
 fn held_to_the_check(
     mixture: &[JointGaussian],
-    mut cap: AdmittanceCap,
+    cap: AdmittanceCap,
     feed: &FeedLaw,
     loop_settings: &LoopSettings,
 ) -> Result<Vec<JointGaussian>, DemoError> {
-    let mut held = cap_admittance(mixture, &cap)?;
+    let mut caps = vec![cap; mixture.len()];
+    let mut held = cap_each(mixture, &caps)?;
     for _ in 0..8 {
         let (report, _) = host::report::delay(&CellGmr::compile(&held)?, feed, loop_settings)?;
         if report.holds() {
             break;
         }
         let g = report.margin.value();
-        let worst = |block: fn(&host::delay_check::ComponentVerdict) -> f64,
-                     convex: f64,
-                     jacobian: Option<f64>| {
-            report
-                .components
-                .iter()
-                .map(block)
-                .chain([convex])
-                .chain(jacobian)
-                .fold(f64::INFINITY, f64::min)
+        let lower = |cap: &mut f64, margin: f64| {
+            if margin < g {
+                *cap *= 0.98 * margin / g;
+            }
         };
-        let lateral = worst(
-            |c| c.lateral.loop_margin,
+        for (cap, c) in caps.iter_mut().zip(&report.components) {
+            lower(&mut cap.linear, c.lateral.loop_margin);
+            lower(&mut cap.angular, c.tilt.loop_margin);
+        }
+        let overall =
+            |convex: f64, jacobian: Option<f64>| convex.min(jacobian.unwrap_or(f64::INFINITY));
+        let lateral = overall(
             report.convex.lateral.margin,
             report.jacobian.map(|j| j.lateral.margin),
         );
-        let tilt = worst(
-            |c| c.tilt.loop_margin,
+        let tilt = overall(
             report.convex.tilt.margin,
             report.jacobian.map(|j| j.tilt.margin),
         );
-        if lateral < g {
-            cap.linear *= 0.98 * lateral / g;
+        for cap in &mut caps {
+            lower(&mut cap.linear, lateral);
+            lower(&mut cap.angular, tilt);
         }
-        if tilt < g {
-            cap.angular *= 0.98 * tilt / g;
-        }
-        held = cap_admittance(mixture, &cap)?;
+        held = cap_each(mixture, &caps)?;
     }
     Ok(held)
 }
@@ -1000,7 +1037,8 @@ fn write_outputs(
     let taught = &models.taught;
     if let Some(samples) = &taught.held_out_first {
         let path = out.join("fig10.png");
-        host::learn::eval::fig10(&taught.gmr, samples, &path).map_err(plot_error(&path))?;
+        host::learn::eval::fig10(&taught.recorded.gmr, samples, &path)
+            .map_err(plot_error(&path))?;
         files.push(path);
     }
     // Figs. 12–13: the first success of the capped model with a large tilt, else any.
@@ -1026,9 +1064,14 @@ fn write_outputs(
         force_torque_plot(trial, &title, &path).map_err(plot_error(&path))?;
         files.push(path);
     }
-    let path = out.join("success.png");
-    success_plot(rows, options, &path).map_err(plot_error(&path))?;
-    files.push(path);
+    for (name, measure) in [
+        ("success.png", StartMeasure::Offset),
+        ("success-tilt.png", StartMeasure::Tilt),
+    ] {
+        let path = out.join(name);
+        success_plot(rows, options, measure, &path).map_err(plot_error(&path))?;
+        files.push(path);
+    }
     Ok(files)
 }
 

@@ -117,22 +117,26 @@ impl Expert {
 /// stiffness and damping that rise with the force they hold against (co-contraction).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Hand {
-    /// Effective endpoint mass, kg: the forearm and hand segment, 1.52 kg in Selen,
-    /// Franklin & Wolpert (J. Neurosci. 2009, Table 1: m₂ = 1.52 kg); the issue's range
-    /// 1–2 kg.
+    /// Effective endpoint mass, kg: 0.45, the mean of Fortineau et al. 2023 (PLoS One,
+    /// e0295640: endpoint mass "227 to 893 g"; docs/cell-parameters.md). The issue's
+    /// 1–2 kg (the forearm and hand segment's mass, 1.52 kg in Selen, Franklin & Wolpert
+    /// 2009) is not the endpoint's effective mass.
     pub mass: f64,
     /// Rotational inertia of the hand and the HDD about the grip, kg·m²: *assumed*
     /// (a 0.45 kg hand at a 5 cm radius of gyration with the HDD's 0.1 kg: 2e-3).
     pub inertia: f64,
     /// Lateral and axial stiffness relaxed and at full co-contraction, N/m: 300 and
-    /// 1500, the range of postural endpoint stiffness the issue cites (Mussa-Ivaldi,
-    /// Hogan & Bizzi 1985; Burdet et al. 2001), *assumed* within it; rising linearly
-    /// with the held force as joint stiffness does with joint torque (Franklin &
-    /// Milner, Exp. Brain Res. 2003: "all four coefficients of the joint stiffness
-    /// matrix were found to vary linearly with both elbow and shoulder torque").
+    /// 1500, the issue's range, inside the measured endpoint stiffnesses (Patel et al.
+    /// 2014: 489–1353 N/m relaxed; Fortineau et al. 2023: 45–445; Takagi et al. 2020:
+    /// 167–205 rising with grasp; docs/cell-parameters.md). It rises linearly with the
+    /// held force, as measured stiffness does with voluntary force (Perreault 2004:
+    /// "Elasticity increased nearly linearly with … voluntary force"; Franklin & Milner
+    /// 2003: joint stiffness "linearly with both elbow and shoulder torque"); how fast
+    /// is *assumed* (full at [`Hand::full_force`]; Takagi's grasp slope is far slower).
     pub stiffness: (f64, f64),
-    /// Damping relaxed and at full co-contraction, N·s/m: 10 and 30, the range the
-    /// issue cites (Tsuji et al. 1995), *assumed*; it rises with the stiffness.
+    /// Damping relaxed and at full co-contraction, N·s/m: 10 and 30, the range Tsuji et
+    /// al. 1995 measured while grasping (Table 4: 10.84–30.02 N·s/m); it rises with the
+    /// stiffness (*assumed*).
     pub damping: (f64, f64),
     /// Rotational stiffness at the grip relaxed and at full co-contraction, N·m/rad:
     /// *assumed* 2 and 8 (the wrist's, a few N·m/rad); no source found.
@@ -150,7 +154,7 @@ pub struct Hand {
 impl Default for Hand {
     fn default() -> Self {
         Self {
-            mass: 1.52,
+            mass: 0.45,
             inertia: 2e-3,
             stiffness: (300.0, 1500.0),
             damping: (10.0, 30.0),
@@ -231,8 +235,9 @@ pub struct Rig {
     pub sensor_clock: (f64, f64),
     /// Motion-capture clock offset (s) and drift (fraction).
     pub mocap_clock: (f64, f64),
-    /// Wrench noise (N, N·m), standard deviations.
-    pub wrench_noise: (f64, f64),
+    /// Wrench noise per channel `[F_x F_y F_z M_x M_y M_z]` (N, N·m), standard
+    /// deviations.
+    pub wrench_noise: [f64; 6],
     /// Marker-body position noise, m.
     pub marker_noise: f64,
     /// Jitter of the sync events' timestamps, s.
@@ -246,7 +251,9 @@ impl Default for Rig {
         Self {
             sensor_clock: (3.2, 25e-6),
             mocap_clock: (-1.7, -40e-6),
-            wrench_noise: (0.005, 0.0002),
+            // A measured Mini45's (`crate::mini45::MEASURED_GAUGE_NOISE_COUNTS` through
+            // the default calibration): 28 mN on F_x, F_y, 57 mN on F_z, 1.0 mN·m.
+            wrench_noise: [0.028, 0.028, 0.057, 1.0e-3, 1.0e-3, 1.0e-3],
             marker_noise: 5e-6,
             sync_jitter: 20e-6,
             marker_in_tip: Isometry3::from_parts(
@@ -383,7 +390,10 @@ pub fn demonstrate_with_truth(
     let v = variability;
     let delay = rng.random_range(v.reaction_delay.0..=v.reaction_delay.1);
     let speed = rng.random_range(v.speed.0..=v.speed.1);
-    let tremor_phase = rng.random_range(0.0..std::f64::consts::TAU);
+    let tremor_phase = [
+        rng.random_range(0.0..std::f64::consts::TAU),
+        rng.random_range(0.0..std::f64::consts::TAU),
+    ];
     let (x, y) = in_disc(&mut rng, v.offset);
     let (tilt_x, tilt_y) = in_disc(&mut rng, v.tilt);
     let tilt_bias = in_disc(&mut rng, v.tilt_sense);
@@ -441,14 +451,8 @@ pub fn demonstrate_with_truth(
             next_sync += 0.1;
         }
         let w = cell.sensor_wrench();
-        let measured: [f64; 6] = std::array::from_fn(|i| {
-            let sigma = if i < 3 {
-                rig.wrench_noise.0
-            } else {
-                rig.wrench_noise.1
-            };
-            w[i] - bias[i] + normal(&mut rng) * sigma
-        });
+        let measured: [f64; 6] =
+            std::array::from_fn(|i| w[i] - bias[i] + normal(&mut rng) * rig.wrench_noise[i]);
         raw.wrench_times.push(sensor_time(t));
         raw.wrenches.push(measured);
 
@@ -483,13 +487,15 @@ pub fn demonstrate_with_truth(
         activation += (hand.activation(held) - activation) * (step / hand.activation_time);
         let (kp, ki) = hand.gains(activation);
         cell.retune_arm(kp, ki);
-        let shake = (std::f64::consts::TAU * v.tremor.1 * t + tremor_phase).cos() * tremor;
+        // Tremor on both lateral axes, each with its own phase.
+        let shake = tremor_phase
+            .map(|phase| (std::f64::consts::TAU * v.tremor.1 * t + phase).cos() * tremor);
         // The equilibrium moves at the intended twist, taken at the tip and carried to
         // the sensor origin the drive holds (the HDD is rigid).
         let reference = cell.arm_reference().unwrap_or(cell.mount_pose());
         let rotation = reference.rotation;
         let w_world = rotation * Vector3::new(wx, wy, 0.0);
-        let v_tip_world = rotation * Vector3::new(vx + shake, vy, vz);
+        let v_tip_world = rotation * Vector3::new(vx + shake[0], vy + shake[1], vz);
         let tip_to_mount = rotation * Vector3::new(0.0, 0.0, length);
         cell.command_twist(
             reference,
@@ -497,7 +503,7 @@ pub fn demonstrate_with_truth(
             w_world,
         );
         truth.times.push(sensor_time(t));
-        truth.intended.push([vx + shake, vy, wx, wy]);
+        truth.intended.push([vx + shake[0], vy + shake[1], wx, wy]);
         truth.felt.push(tip);
         truth.in_bore.push(expert.in_bore(depth));
         truth.stiffness.push(ki.0);

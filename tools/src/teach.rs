@@ -11,6 +11,7 @@ use std::path::{Path, PathBuf};
 
 use host::learn::eval::Errors;
 use host::learn::gmm::FitOptions;
+use host::learn::intent::{self, HandCompliance};
 use host::learn::joint::JointSample;
 use host::model::ModelFile;
 use host::record::Log;
@@ -113,8 +114,8 @@ pub struct KPoint {
     pub held_out_rms: f64,
 }
 
-/// What teaching produced.
-pub struct Taught {
+/// One model taught from one kind of velocity.
+pub struct Fitted {
     /// The learned model, compiled for the cell (projected onto Theorem 1's structure).
     pub gmr: CellGmr,
     /// Where it was written.
@@ -125,12 +126,30 @@ pub struct Taught {
     pub mixture: Vec<shared::gmr::JointGaussian>,
     /// The samples the mixture was fitted to (SI, tip frame), for baselines.
     pub samples: Vec<JointSample>,
-    /// Held-out prediction errors.
+    /// Held-out prediction errors against the same kind of velocity.
     pub held_out: Errors,
-    /// Held-out error and BIC against K.
+}
+
+/// What teaching produced.
+pub struct Taught {
+    /// The paper's: fitted to the recorded velocity (`model.json`).
+    pub recorded: Fitted,
+    /// Beyond the paper: fitted to the intended velocity, the hand's give the logs show
+    /// removed (`model-intended.json`).
+    pub intended: Fitted,
+    /// The hand as the logs' touches show it, whose give the intended velocity removes.
+    pub hand: HandCompliance,
+    /// Held-out error and BIC against K, on the recorded velocity.
     pub k_curve: Vec<KPoint>,
     /// The first held-out demonstration's contact samples, for a Fig. 10-style plot.
     pub held_out_first: Option<Vec<JointSample>>,
+}
+
+impl Taught {
+    /// Both models pass Theorem 1.
+    pub fn stable(&self) -> bool {
+        self.recorded.stable && self.intended.stable
+    }
 }
 
 /// The K values the curve tries.
@@ -192,14 +211,15 @@ pub fn learn_options(components: usize, reg_covar: f64, seed: u64) -> LearnOptio
 }
 
 /// Fits `processed` on `time_base` with `args`' K and writes the model to `path`
-/// (and the unprojected fit beside it), with its stability report, its held-out error
-/// on `held_out` and the K curve.
+/// (and the unprojected fit beside it), with its stability report and its held-out
+/// error on `held_out`; `what` names the velocity in what it says.
 fn fit_and_write(
     processed: &[Vec<JointSample>],
     held_out: &[Vec<JointSample>],
     args: &TeachOptions,
+    what: &str,
     path: &Path,
-) -> Result<Taught, Error> {
+) -> Result<Fitted, Error> {
     let time_base = if args.warp {
         TimeBase::Warped
     } else {
@@ -207,7 +227,7 @@ fn fit_and_write(
     };
     let prepared = prepare(processed, time_base)?;
     println!(
-        "{} demonstrations, each {} onto {} samples (DTW reference: demonstration {}; mean DTW cost {:.1}), {} samples in all",
+        "\n{what}: {} demonstrations, each {} onto {} samples (DTW reference: demonstration {}; mean DTW cost {:.1}), {} samples in all",
         prepared.demonstrations,
         match time_base {
             TimeBase::Warped => "DTW-warped",
@@ -232,7 +252,7 @@ fn fit_and_write(
     let settings = StabilitySettings::default();
     let feed = FeedLaw::default();
     let source = format!(
-        "learned from {} simulated demonstrations (seeds {}..)",
+        "learned from {} simulated demonstrations (seeds {}..), {what}",
         processed.len(),
         args.seed,
     );
@@ -265,30 +285,17 @@ fn fit_and_write(
         errors.add(&gmr, samples);
     }
     println!(
-        "held-out prediction error of v_x, v_y over {} demonstrations: {}",
+        "{what}: held-out prediction error of v_x, v_y over {} demonstrations: {}",
         held_out.len(),
         errors.summary()
     );
-    let k_curve = k_curve(&prepared.samples, held_out, args);
-    println!(
-        "\nK against held-out error (the fitted K is {}):",
-        args.components
-    );
-    for p in &k_curve {
-        println!(
-            "  K = {:>2}: held-out RMS {:.3} mm/s, BIC {:.4e}",
-            p.k, p.held_out_rms, p.bic
-        );
-    }
-    Ok(Taught {
+    Ok(Fitted {
         gmr,
         model_path: path.to_path_buf(),
         stable: stability.holds(),
         mixture: learned.mixture,
         samples: prepared.samples,
         held_out: errors,
-        k_curve,
-        held_out_first: held_out.first().cloned(),
     })
 }
 
@@ -357,8 +364,57 @@ pub fn teach(args: &TeachOptions) -> Result<Taught, Error> {
     let held_logs = through_logs(&held, &rig, &demos_dir)?;
     let held_out = reached_samples(&held, &held_logs);
 
-    fit_and_write(&processed, &held_out, args, &args.out.join("model.json"))
+    let recorded = fit_and_write(
+        &processed,
+        &held_out,
+        args,
+        "recorded velocity (the paper's)",
+        &args.out.join("model.json"),
+    )?;
+    let k_curve = k_curve(&recorded.samples, &held_out, args);
+    println!(
+        "\nK against held-out error (the fitted K is {}):",
+        args.components
+    );
+    for p in &k_curve {
+        println!(
+            "  K = {:>2}: held-out RMS {:.3} mm/s, BIC {:.4e}",
+            p.k, p.held_out_rms, p.bic
+        );
+    }
+
+    // Beyond the paper: the hand from the taught logs' touches, its give removed.
+    let hand = intent::estimate(&processed, RATE_HZ, intent::TOUCH_WINDOW_S)
+        .map_err(host::teach::TeachError::from)?;
+    println!(
+        "\nthe hand from the logs' first {} ms of contact ({} windows): lateral stiffness {:.0} N/m, damping {:.1} N·s/m, mass {:.2} kg",
+        intent::TOUCH_WINDOW_S * 1e3,
+        hand.windows,
+        hand.stiffness,
+        hand.damping,
+        hand.mass
+    );
+    let intended = |demos: &[Vec<JointSample>]| -> Vec<Vec<JointSample>> {
+        demos.iter().map(|d| hand.intended(d, RATE_HZ)).collect()
+    };
+    let intended = fit_and_write(
+        &intended(&processed),
+        &intended(&held_out),
+        args,
+        "intended velocity (the hand's give removed)",
+        &args.out.join("model-intended.json"),
+    )?;
+    Ok(Taught {
+        recorded,
+        intended,
+        hand,
+        k_curve,
+        held_out_first: held_out.into_iter().next(),
+    })
 }
+
+/// The chain's common base, Hz (`Processing::new`'s: the paper's 1 kHz).
+const RATE_HZ: f64 = 1000.0;
 
 /// The contact samples of the demonstrations that went in (a person who jammed would
 /// redo the trial, and the operator leave that log out); a log the chain cannot

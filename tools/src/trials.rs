@@ -538,34 +538,43 @@ pub struct Condition {
     pub name: &'static str,
     pub offset_mm: f64,
     pub tilt_deg: f64,
-    /// The paper's row: success %, cycle s, contact force N, contact torque N·m.
-    pub paper: (f64, f64, f64, f64),
+    /// The paper's row: success %, cycle s, contact force N, contact torque N·m (none
+    /// for a condition beyond the paper).
+    pub paper: Option<(f64, f64, f64, f64)>,
 }
 
-/// Table I's conditions and the paper's results for them.
-pub const CONDITIONS: [Condition; 4] = [
+/// Table I's conditions and the paper's results for them, and beyond the paper (e):
+/// ±3 mm and ±5°, outside the chamfers' capture range (2.02 mm), where a start can
+/// land on the top face and only a search brings it to the hole.
+pub const CONDITIONS: [Condition; 5] = [
     Condition {
         name: "(a)",
         offset_mm: 1.0,
         tilt_deg: 1.0,
-        paper: (100.0, 2.2, 1.87, 0.023),
+        paper: Some((100.0, 2.2, 1.87, 0.023)),
     },
     Condition {
         name: "(b)",
         offset_mm: 2.0,
         tilt_deg: 1.0,
-        paper: (100.0, 2.3, 2.03, 0.025),
+        paper: Some((100.0, 2.3, 2.03, 0.025)),
     },
     Condition {
         name: "(c)",
         offset_mm: 1.0,
         tilt_deg: 3.0,
-        paper: (96.0, 2.8, 1.91, 0.032),
+        paper: Some((96.0, 2.8, 1.91, 0.032)),
     },
     Condition {
         name: "(d)",
         offset_mm: 2.0,
         tilt_deg: 3.0,
-        paper: (96.0, 2.8, 2.21, 0.030),
+        paper: Some((96.0, 2.8, 2.21, 0.030)),
+    },
+    Condition {
+        name: "(e)",
+        offset_mm: 3.0,
+        tilt_deg: 5.0,
+        paper: None,
     },
 ];

@@ -139,7 +139,15 @@ fn the_model_is_fitted_to_what_the_logs_hold_and_nothing_else() {
         host::teach::prepare(&from_logs, host::teach::TimeBase::Resampled).expect("pools");
     assert!(!prepared.samples.is_empty());
     assert_eq!(
-        prepared.samples, taught.samples,
+        prepared.samples, taught.recorded.samples,
         "the fitted samples are the logs' and only the logs'"
     );
+    // The intended velocity too: the hand it removes is estimated from the same logs.
+    use host::learn::intent;
+    let hand = intent::estimate(&from_logs, 1000.0, intent::TOUCH_WINDOW_S).expect("a hand");
+    assert_eq!(hand, taught.hand);
+    let intended: Vec<_> = from_logs.iter().map(|d| hand.intended(d, 1000.0)).collect();
+    let prepared =
+        host::teach::prepare(&intended, host::teach::TimeBase::Resampled).expect("pools");
+    assert_eq!(prepared.samples, taught.intended.samples);
 }

@@ -11,7 +11,9 @@
 //! 4. smoothing ([`align::moving_average`]);
 //! 5. only the contact phase kept ([`trim::contact_phase`]);
 //! 6. demonstrations of different speeds aligned to a reference ([`dtw`]);
-//! 7. K-means++ and EM for the 10-D joint mixture, BIC for K ([`gmm`], [`kmeans`]).
+//! 7. K-means++ and EM for the 10-D joint mixture, BIC for K ([`gmm`], [`kmeans`]);
+//! 8. optionally, beyond the paper: the hand's passive give removed from the velocity,
+//!    what the person meant ([`intent`]).
 //!
 //! [`csv`] reads and writes the sample tables `pegctl learn` uses.
 
@@ -20,6 +22,7 @@ pub mod csv;
 pub mod dtw;
 pub mod eval;
 pub mod gmm;
+pub mod intent;
 pub mod joint;
 pub mod kinematics;
 pub mod kmeans;

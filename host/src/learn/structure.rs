@@ -138,10 +138,25 @@ pub fn cap_admittance(
     mixture: &[JointGaussian],
     cap: &AdmittanceCap,
 ) -> Result<Vec<JointGaussian>, FitError> {
+    cap_each(mixture, &vec![*cap; mixture.len()])
+}
+
+/// [`cap_admittance`] with a cap for each component (`caps[k]` for component `k`; a
+/// zero cap zeroes that block). Fails if `caps` and `mixture` differ in length.
+pub fn cap_each(
+    mixture: &[JointGaussian],
+    caps: &[AdmittanceCap],
+) -> Result<Vec<JointGaussian>, FitError> {
+    if caps.len() != mixture.len() {
+        return Err(FitError::InvalidMixture {
+            component: caps.len().min(mixture.len()),
+        });
+    }
     mixture
         .iter()
+        .zip(caps)
         .enumerate()
-        .map(|(k, g)| {
+        .map(|(k, (g, cap))| {
             let (sigma_w, gain, residual) = regression(g, k)?;
             let (lateral, tilt) = block_gains(&gain);
             // The Frobenius norm bounds the spectral norm from above: a safe cap.

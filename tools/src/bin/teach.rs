@@ -50,7 +50,7 @@ fn main() -> ExitCode {
         k_curve: a.k_curve,
     };
     match teach(&options) {
-        Ok(taught) if taught.stable => ExitCode::SUCCESS,
+        Ok(taught) if taught.stable() => ExitCode::SUCCESS,
         Ok(_) => ExitCode::from(3),
         Err(e) => {
             eprintln!("teach: {e}");

@@ -19,6 +19,7 @@ fn a_reduced_demo_runs_end_to_end_and_writes_its_report() {
         trials: 1,
         demos: 8,
         held_out: 2,
+        k_curve: vec![1, 2],
         progress: false,
         out: out.clone(),
         ..DemoOptions::default()

@@ -98,6 +98,8 @@ pub struct DemoOptions {
     pub demos: u64,
     /// Held-out demonstrations for the prediction error.
     pub held_out: u64,
+    /// The K values whose held-out error and BIC teaching reports beside its fit.
+    pub k_curve: Vec<usize>,
     /// Trials run at once.
     pub jobs: usize,
     /// Gain margin the capped models keep in the delay-aware check of the run's own
@@ -176,6 +178,7 @@ impl Default for DemoOptions {
             trials: 4,
             demos: 50,
             held_out: 10,
+            k_curve: crate::teach::K_CURVE.to_vec(),
             jobs: 2,
             gain_margin: 2.0,
             sweep_trials: 0,
@@ -774,6 +777,7 @@ fn teach_models(options: &DemoOptions) -> Result<Models, Error> {
     let teach_options = TeachOptions {
         demos: options.demos,
         held_out: options.held_out,
+        k_curve: options.k_curve.clone(),
         seed: options.seed,
         out: options.out.clone(),
         ..TeachOptions::default()

@@ -31,6 +31,10 @@ struct Args {
     /// Demonstrations to learn from.
     #[arg(long, default_value_t = DemoOptions::default().demos)]
     demos: u64,
+    /// The K values whose held-out error and BIC are reported beside the fit
+    /// (comma-separated).
+    #[arg(long, value_delimiter = ',', default_values_t = DemoOptions::default().k_curve)]
+    k_curve: Vec<usize>,
     /// Trials run at once.
     #[arg(long, default_value_t = DemoOptions::default().jobs)]
     jobs: usize,
@@ -147,6 +151,7 @@ fn main() -> ExitCode {
         seed: a.seed,
         trials: a.trials,
         demos: a.demos,
+        k_curve: a.k_curve,
         jobs: a.jobs,
         gain_margin: a.gain_margin,
         sweep_trials: a.sweep_trials,

@@ -153,3 +153,44 @@ impl Arm {
         );
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn retuning_changes_the_stiffness_about_the_force_held_not_the_force() {
+        let params = VelocityPi {
+            mass: 0.45,
+            inertia: 2e-3,
+            kp: (10.0, 0.05),
+            ki: (300.0, 2.0),
+            period: 1e-4,
+        };
+        let pose = Isometry3::from_parts(
+            Translation3::new(0.01, -0.02, 0.1),
+            UnitQuaternion::from_euler_angles(0.02, -0.01, 0.3),
+        );
+        let mut arm = Arm::new(params, pose);
+        // The equilibrium 4 mm and 0.05 rad away: the spring holds 1.2 N and 0.1 N·m.
+        let reference = Isometry3::from_parts(
+            Translation3::new(0.014, -0.02, 0.1),
+            UnitQuaternion::from_euler_angles(0.07, -0.01, 0.3),
+        );
+        arm.command(reference, Vector3::zeros(), Vector3::zeros());
+        let held = |arm: &Arm| {
+            let r = arm.reference();
+            let e_p = r.translation.vector - pose.translation.vector;
+            let e_r = (r.rotation * pose.rotation.inverse()).scaled_axis();
+            (e_p * arm.params.ki.0, e_r * arm.params.ki.1)
+        };
+        let before = held(&arm);
+        arm.retune(&pose, (30.0, 0.05), (1500.0, 8.0));
+        let after = held(&arm);
+        assert!((before.0 - after.0).norm() < 1e-12, "{before:?} {after:?}");
+        assert!((before.1 - after.1).norm() < 1e-12, "{before:?} {after:?}");
+        assert!((before.0.norm() - 1.2).abs() < 1e-9);
+        assert_eq!(arm.params.ki, (1500.0, 8.0));
+        assert_eq!(arm.params.kp, (30.0, 0.05));
+    }
+}

@@ -67,8 +67,10 @@ impl Default for Expert {
     /// A skill, not a measurement (no study gives a person's admittance per contact
     /// state in a peg-in-hole): *assumed*, chosen so that each state's loop with the
     /// hand is stable at the slowest reaction delay (`gain × stiffness × delay` under 1:
-    /// 3 mm/s/N × 1500 N/m × 0.12 s = 0.54 laterally, 1 rad/s/N·m × 8 N·m/rad × 0.12 s =
-    /// 0.96 in tilt).
+    /// 3 mm/s/N × 1500 N/m × 0.12 s = 0.54 laterally, 0.2 rad/s/N·m × 8 N·m/rad × 0.12 s
+    /// = 0.19 in tilt). In development a turn of 1 rad/s/N·m with the moment fought the
+    /// straightening and wedged 11 of 20 demonstrations at the bore's entrance; 0.2 with
+    /// straightening at 2 /s wedges 7.
     fn default() -> Self {
         Self {
             chamfer_gain: 3e-3,

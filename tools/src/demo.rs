@@ -173,8 +173,8 @@ impl Default for DemoOptions {
         Self {
             seed: 1,
             // On the sourced stiff chain an insertion at the derived feed lasts 2–6
-            // simulated minutes: the j519 run takes 9 minutes at 2 trials a row on 2
-            // jobs, 53 at 4 a row on 1 job (docs/controller.md).
+            // simulated minutes: the j519 run takes 14 minutes at 2 trials a row on 2
+            // jobs (five conditions, eight controllers; docs/controller.md).
             trials: 4,
             demos: 50,
             held_out: 10,

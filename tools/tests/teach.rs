@@ -80,7 +80,23 @@ fn teach_writes_a_stable_model_and_reports_the_held_out_error() {
         .map(|seed| dir.join("demos").join(format!("demo-{seed}.log")))
         .collect();
     let demos = host::teach::read_demonstrations(&taught);
-    assert!(demos.skipped.is_empty(), "{:?}", demos.skipped);
+    // A demonstration that slid in under 0.5 N has no contact phase and is set aside
+    // with that reason; nothing else may be.
+    assert!(
+        demos.skipped.iter().all(|(_, e)| matches!(
+            e,
+            host::teach::TeachError::Process(host::learn::pipeline::ProcessError::Trim(
+                host::learn::trim::TrimError::NoContact { .. }
+            ))
+        )),
+        "{:?}",
+        demos.skipped
+    );
+    assert!(
+        demos.samples.len() >= 5,
+        "{} processed",
+        demos.samples.len()
+    );
     let prepared =
         host::teach::prepare(&demos.samples, host::teach::TimeBase::Resampled).expect("pools");
     let mut options = host::teach::LearnOptions::default();

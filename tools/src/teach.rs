@@ -3,7 +3,10 @@
 //! (from random starts); the rig's raw streams go through the learning chain (clock
 //! fit, resampling, smoothing, tip transform, contact trim, DTW alignment); a mixture
 //! is fitted, projected onto Theorem 1's structure, written and checked; held-out
-//! demonstrations measure the prediction error the paper reports (0.213 ± 2.2 mm/s).
+//! demonstrations measure the prediction error the paper reports (0.213 ± 2.2 mm/s),
+//! beside the held-out error against K. A second model is fitted to the intended
+//! velocity, the hand's give removed with a hand estimated from the logs
+//! (`host::learn::intent`).
 //! Every demonstration is written as a demonstration log (`<out>/demos/demo-<seed>.log`)
 //! through the recorder's writer and learned from as read back, as a real recording
 //! would be.

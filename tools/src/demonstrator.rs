@@ -313,28 +313,21 @@ pub struct Demonstration {
     pub duration: f64,
 }
 
-/// What the rig cannot record, kept for tests that compare the learner's estimates with
-/// the truth: never written to a log, never handed to the learning chain.
+/// What the rig cannot record, one entry per 1 ms step (as the wrench samples), kept
+/// for tests that compare the learner's estimates with the truth: never written to a
+/// log, never handed to the learning chain.
 #[derive(Clone, Debug, Default)]
 pub struct Truth {
-    /// Sensor-clock time of each step, s (as the wrench samples').
-    pub times: Vec<f64>,
     /// The person's intended tip twist `[v_x v_y ω_x ω_y]` (tip frame, m/s, rad/s).
     pub intended: Vec<[f64; 4]>,
     /// The tip wrench the person reacted to (felt a reaction delay before), tip frame.
     pub felt: Vec<[f64; 6]>,
-    /// How sure the person was that the peg was in the bore.
-    pub in_bore: Vec<f64>,
     /// The hand's lateral stiffness, N/m.
     pub stiffness: Vec<f64>,
     /// The physics' contacts pushed the peg from opposite sides (two-point contact).
     pub two_point: Vec<bool>,
     /// The tip's depth below the hole's top face, m.
     pub depth: Vec<f64>,
-    /// The peg's tilt from the hole's axis, rad.
-    pub tilt: Vec<f64>,
-    /// The person's reaction delay this trial, s.
-    pub reaction_delay: f64,
 }
 
 fn normal(rng: &mut StdRng) -> f64 {
@@ -424,10 +417,7 @@ pub fn demonstrate_with_truth(
             rate: 1.0,
         }, // fitted from the sync events below
     };
-    let mut truth = Truth {
-        reaction_delay: delay,
-        ..Truth::default()
-    };
+    let mut truth = Truth::default();
     let mut sync = Vec::new();
     let sensor_time = |t: f64| rig.sensor_clock.0 + t * (1.0 + rig.sensor_clock.1);
     let mocap_time = |t: f64| rig.mocap_clock.0 + t * (1.0 + rig.mocap_clock.1);
@@ -504,19 +494,11 @@ pub fn demonstrate_with_truth(
             v_tip_world + w_world.cross(&tip_to_mount),
             w_world,
         );
-        truth.times.push(sensor_time(t));
         truth.intended.push([vx + shake[0], vy + shake[1], wx, wy]);
         truth.felt.push(tip);
-        truth.in_bore.push(expert.in_bore(depth));
         truth.stiffness.push(ki.0);
         truth.two_point.push(two_point(&cell));
         truth.depth.push(depth);
-        truth.tilt.push(
-            (cell.peg_pose().rotation * Vector3::z())
-                .z
-                .clamp(-1.0, 1.0)
-                .acos(),
-        );
         cell.advance(step);
         t += step;
         if cell.insertion_depth() >= target_depth {

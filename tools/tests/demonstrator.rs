@@ -130,7 +130,7 @@ fn the_persons_intended_admittance_differs_by_contact_state() {
     for seed in 0..4 {
         let (_, truth) =
             demonstrate_with_truth(&expert, &variability, &rig, 20e-3, 8.0, seed).expect("runs");
-        for i in 0..truth.times.len() {
+        for i in 0..truth.intended.len() {
             let f = &truth.felt[i];
             let fv = f[0] * truth.intended[i][0] + f[1] * truth.intended[i][1];
             let ff = f[0] * f[0] + f[1] * f[1];

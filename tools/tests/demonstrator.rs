@@ -178,3 +178,30 @@ fn correlation(a: &[f64], b: &[f64]) -> f64 {
     let vb: f64 = b.iter().map(|y| (y - mb).powi(2)).sum();
     cov / (va * vb).sqrt()
 }
+
+#[test]
+fn the_rigs_wrench_noise_is_a_measured_mini45s() {
+    // The rig restates, rounded, what a measured Mini45's gauge noise gives through the
+    // calibration (`σ · √(Σ_j M_ij²) / counts`, as `tools/tests/mini45.rs` checks the
+    // virtual sensor against): within 3 % on every channel.
+    let sensor = tools::mini45::Mini45Config::default();
+    let sigma = tools::mini45::MEASURED_GAUGE_NOISE_COUNTS;
+    let noise = Rig::default().wrench_noise;
+    for i in 0..6 {
+        let per_unit = if i < 3 {
+            sensor.counts_per_force
+        } else {
+            sensor.counts_per_torque
+        };
+        let row: f64 = sensor.calibration[i]
+            .iter()
+            .map(|m| f64::from(*m).powi(2))
+            .sum();
+        let expected = sigma * row.sqrt() / f64::from(per_unit);
+        assert!(
+            (noise[i] / expected - 1.0).abs() < 0.03,
+            "channel {i}: {} against {expected}",
+            noise[i]
+        );
+    }
+}

@@ -351,4 +351,40 @@ mod tests {
             .admittance();
         assert!((a1 - a0).norm() <= 1e-6 * a0.norm());
     }
+
+    #[test]
+    fn each_component_is_held_to_its_own_cap_and_a_zero_cap_zeroes_only_its_block() {
+        let mut g = damper(false, 0.0);
+        g.weight = 0.5;
+        let structured = theorem1_structure(&[g.clone(), g]).expect("projects");
+        let loose = AdmittanceCap {
+            linear: 1.0,
+            angular: 10.0,
+        };
+        let no_tilt = AdmittanceCap {
+            linear: 1.0,
+            angular: 0.0,
+        };
+        let capped = cap_each(&structured, &[loose, no_tilt]).expect("caps");
+        let gmr = CellGmr::compile(&capped).expect("compiles");
+        let before = CellGmr::compile(&structured).expect("compiles");
+        let admittance = |gmr: &CellGmr, k: usize| gmr.component(k).expect("two").admittance();
+        let (a0, a1) = (admittance(&gmr, 0), admittance(&gmr, 1));
+        let original = admittance(&before, 0);
+        // The first is within its cap and unchanged; the second keeps its lateral block
+        // and loses its tilt block and the couplings.
+        assert!(
+            (a0 - original).norm() <= 1e-6 * original.norm(),
+            "{a0} {original}"
+        );
+        assert!((a1[(0, 0)] - original[(0, 0)]).abs() <= 1e-6 * original[(0, 0)].abs());
+        // (Zero but for the yielding floor's 1e-6 of the largest eigenvalue, in f32.)
+        for (r, c) in [(2, 3), (3, 4), (0, 4)] {
+            assert!(a1[(r, c)].abs() < 1e-8, "({r}, {c}): {a1}");
+        }
+        assert!(matches!(
+            cap_each(&structured, &[loose]),
+            Err(FitError::InvalidMixture { .. })
+        ));
+    }
 }

@@ -186,8 +186,7 @@ fn the_rigs_wrench_noise_is_a_measured_mini45s() {
     // virtual sensor against): within 3 % on every channel.
     let sensor = tools::mini45::Mini45Config::default();
     let sigma = tools::mini45::MEASURED_GAUGE_NOISE_COUNTS;
-    let noise = Rig::default().wrench_noise;
-    for i in 0..6 {
+    for (i, noise) in Rig::default().wrench_noise.into_iter().enumerate() {
         let per_unit = if i < 3 {
             sensor.counts_per_force
         } else {
@@ -199,9 +198,8 @@ fn the_rigs_wrench_noise_is_a_measured_mini45s() {
             .sum();
         let expected = sigma * row.sqrt() / f64::from(per_unit);
         assert!(
-            (noise[i] / expected - 1.0).abs() < 0.03,
-            "channel {i}: {} against {expected}",
-            noise[i]
+            (noise / expected - 1.0).abs() < 0.03,
+            "channel {i}: {noise} against {expected}"
         );
     }
 }

@@ -80,9 +80,11 @@ fn rate(demo: &[JointSample], i: usize, h: usize, rate_hz: f64, channel: usize) 
 
 /// Half-width of the force rate's central difference: 25 ms. A measured Mini45's noise
 /// (28 mN) through a 5 ms difference is a rate noise of some 2 N/s, which over a hand
-/// of 300 N/m is a "give" of several mm/s, above the intent itself (measured: the
-/// intended model's held-out error rose to 19.5 mm/s RMS); 25 ms cuts it about elevenfold
-/// and still follows the person, whose reactions take 60 ms and more.
+/// of 300 N/m is a "give" of several mm/s, above the intent itself. 25 ms divides the
+/// rate's white-noise part by about 11 (`(25/5)^1.5`) and still follows the person, whose
+/// reactions take 60 ms and more; measured on `teach`'s seed 1, the intended model's
+/// held-out error fell from 19.5 to 8.95 mm/s (standard deviation), the rest being the
+/// touches' real give.
 fn half_width(rate_hz: f64) -> usize {
     ((0.025 * rate_hz).round() as usize).max(1)
 }

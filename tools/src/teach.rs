@@ -324,13 +324,10 @@ fn k_curve(
                 for s in held_out {
                     errors.add(&gmr, s);
                 }
-                let rms = (errors.values.iter().map(|e| e * e).sum::<f64>()
-                    / errors.values.len().max(1) as f64)
-                    .sqrt();
                 curve.push(KPoint {
                     k,
                     bic: host::learn::gmm::bic(learned.fit.mean_log_likelihood, samples.len(), k),
-                    held_out_rms: rms,
+                    held_out_rms: errors.rms(),
                 });
             }
             Err(e) => println!("  K = {k}: not fitted: {e}"),

@@ -39,6 +39,11 @@ impl Errors {
             .sqrt()
     }
 
+    /// Root-mean-square error, mm/s.
+    pub fn rms(&self) -> f64 {
+        (self.values.iter().map(|e| e * e).sum::<f64>() / self.values.len().max(1) as f64).sqrt()
+    }
+
     /// Mean absolute error, mm/s.
     pub fn mean_abs(&self) -> f64 {
         self.values.iter().map(|e| e.abs()).sum::<f64>() / self.values.len().max(1) as f64
@@ -110,7 +115,7 @@ mod tests {
     #[test]
     fn errors_are_the_difference_from_the_damper() {
         // One damper v_x = 2e-3 F_x: samples whose velocity is off by exactly +1 mm/s
-        // on v_x and −1 mm/s on v_y give errors −1 and +1: mean 0, std 1, |e| 1.
+        // on v_x and −1 mm/s on v_y give errors −1 and +1: mean 0, std 1, |e| 1, RMS 1.
         let mut a = SMatrix::<f64, 4, 6>::zeros();
         a[(0, 0)] = 2e-3;
         let gmr = CellGmr::compile(&[JointGaussian::constant_admittance(&a)]).unwrap();
@@ -138,7 +143,8 @@ mod tests {
         assert!(
             e.mean().abs() < 1e-4
                 && (e.std() - 1.0).abs() < 1e-3
-                && (e.mean_abs() - 1.0).abs() < 1e-3,
+                && (e.mean_abs() - 1.0).abs() < 1e-3
+                && (e.rms() - 1.0).abs() < 1e-3,
             "{}",
             e.summary()
         );

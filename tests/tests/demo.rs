@@ -1,9 +1,8 @@
 //! `pegctl demo` reduced (few demonstrations, one trial per row): the whole pipeline
 //! end to end — simulated demonstrations through the recorder's logs, learning,
 //! stability, and insertions over real loopback UDP with the virtual Mini45 read
-//! through the CAN driver — and the report it writes. On the soft mount the tests
-//! use (2 kN/m lateral, 20 kN/m axial): on the sourced stiff chain the feed the delay
-//! check derives is ~0.2 mm/s, and every trial would take ~2 simulated minutes.
+//! through the CAN driver — and the report it writes, on the default cell (`paper`,
+//! calibrated on the paper's Figs. 12–13: its trials take seconds).
 
 use tools::demo::{CONDITIONS, CONTROLLERS, DemoOptions, run};
 
@@ -11,11 +10,7 @@ use tools::demo::{CONDITIONS, CONTROLLERS, DemoOptions, run};
 fn a_reduced_demo_runs_end_to_end_and_writes_its_report() {
     let out = std::env::temp_dir().join(format!("demo-test-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&out);
-    let mut cell = tools::cell_file::VirtualCell::compiled(tools::demo::default_robot());
-    cell.physics.joint = tools::physics::sim::JointParams::soft();
     let options = DemoOptions {
-        cell,
-        cell_source: "the tests' soft mount (JointParams::soft)".into(),
         trials: 1,
         demos: 8,
         held_out: 2,
@@ -69,8 +64,8 @@ fn a_reduced_demo_runs_end_to_end_and_writes_its_report() {
     // What the table measures is stated: the cell, the profile, the draw, the capture
     // range (both chamfers: 2.015 mm), success on the true depth.
     for said in [
-        "Cell: the tests' soft mount",
-        "Robot profile: j519 (Stream Motion, 8 ms)",
+        "Cell: compiled-in defaults (tools/cells/paper.toml)",
+        "Robot profile: paper (velocity PI at torque level, 1 ms)",
         "Misalignment draw: per-axis",
         "(a) ±1 mm, ±1° per axis",
         "Capture range 2.015 mm radial",

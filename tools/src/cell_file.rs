@@ -4,9 +4,10 @@
 //! name. As strict as `pegctl run`'s file (`host::controller::config`): every table and
 //! key is required, unknown keys are refused, toml's own errors name the key and show
 //! the line, and every value is checked before anything runs, each problem as
-//! `table.key (line n): problem`. The defaults ship as `tools/cells/paper.toml` and
-//! `tools/cells/j519.toml` ([`SHIPPED`]), compiled in, so `--robot` works from any
-//! directory; a test holds them to [`VirtualCell::compiled`].
+//! `table.key (line n): problem`. The defaults ship as `tools/cells/paper.toml`,
+//! `tools/cells/j519.toml` and `tools/cells/stiff.toml` ([`SHIPPED`]), compiled in, so
+//! `--robot` works from any directory; a test holds them to [`VirtualCell::compiled`]
+//! and [`VirtualCell::stiff`].
 
 use std::path::Path;
 use std::time::Duration;
@@ -15,15 +16,16 @@ use host::controller::config::ConfigFileError;
 use serde::Deserialize;
 
 use crate::physics::geometry::Geometry;
-use crate::physics::sim::{CellConfig, ContactParams, JointParams, ServoParams};
+use crate::physics::sim::{ArmStructure, CellConfig, ContactParams, JointParams, ServoParams};
 use crate::robot::{RobotProfile, VelocityPiArm};
 use crate::trials::MisalignmentDraw;
 use crate::trials::{CONDITIONS, Condition};
 
 /// The shipped cell files, by the `--robot` name that picks them.
-pub const SHIPPED: [(&str, &str); 2] = [
+pub const SHIPPED: [(&str, &str); 3] = [
     ("paper", include_str!("../cells/paper.toml")),
     ("j519", include_str!("../cells/j519.toml")),
+    ("stiff", include_str!("../cells/stiff.toml")),
 ];
 
 /// The insertion depth the trials run to, mm (`InsertionSettings::paper`): the bore must
@@ -45,8 +47,9 @@ pub struct VirtualCell {
 }
 
 impl VirtualCell {
-    /// The compiled-in cell for `robot`: its default physics on the stiff chain
-    /// ([`RobotProfile::physics`]), Table I's bounds ([`CONDITIONS`]) drawn per axis.
+    /// The compiled-in cell for `robot`: its default physics, the chain behind the LR
+    /// Mate's calibrated structure ([`RobotProfile::physics`]), Table I's bounds
+    /// ([`CONDITIONS`]) drawn per axis.
     pub fn compiled(robot: RobotProfile) -> Self {
         Self {
             physics: robot.physics(),
@@ -56,7 +59,15 @@ impl VirtualCell {
         }
     }
 
-    /// The shipped cell named `name` (`"paper"` or `"j519"`).
+    /// The pessimistic compiled-in cell: `j519` at 8 ms with the survey's stiff arm
+    /// ([`ArmStructure::STIFF`]) in place of the calibrated one.
+    pub fn stiff() -> Self {
+        let mut cell = Self::compiled(RobotProfile::j519(Duration::from_millis(8)));
+        cell.physics.structure = ArmStructure::STIFF;
+        cell
+    }
+
+    /// The shipped cell named `name` (`"paper"`, `"j519"` or `"stiff"`).
     pub fn shipped(name: &str) -> Result<Self, ConfigFileError> {
         let (file, text) =
             SHIPPED
@@ -114,6 +125,7 @@ struct CellFile {
     arm: Option<ArmSection>,
     geometry: GeometrySection,
     contact: ContactSection,
+    structure: StructureSection,
     mount: MountSection,
     servo: ServoSection,
     dynamics: DynamicsSection,
@@ -173,6 +185,18 @@ struct ContactSection {
     hunt_crossley_s_m: f64,
     friction: f64,
     tangential_stiffness_n_m: f64,
+}
+
+/// `[structure]`: the arm between its motor side and the flange.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct StructureSection {
+    lateral_n_m: f64,
+    axial_n_m: f64,
+    tilt_nm_rad: f64,
+    twist_nm_rad: f64,
+    damping_ratio: f64,
+    link_mass_kg: f64,
 }
 
 /// `[mount]`: flange to peg.
@@ -393,6 +417,20 @@ impl CellFile {
             "contact.tangential_stiffness_n_m",
             k.tangential_stiffness_n_m,
         );
+        let a = &self.structure;
+        for (key, k) in [
+            ("structure.lateral_n_m", a.lateral_n_m),
+            ("structure.axial_n_m", a.axial_n_m),
+            ("structure.tilt_nm_rad", a.tilt_nm_rad),
+            ("structure.twist_nm_rad", a.twist_nm_rad),
+        ] {
+            // `inf` is a rigid arm on that axis.
+            if k.is_nan() || k <= 0.0 {
+                c.fail(key, format!("must be positive (inf: rigid), got {k}"));
+            }
+        }
+        c.non_negative("structure.damping_ratio", a.damping_ratio);
+        c.non_negative("structure.link_mass_kg", a.link_mass_kg);
         let m = &self.mount;
         c.positive("mount.lateral_n_m", m.lateral_n_m);
         c.positive("mount.axial_n_m", m.axial_n_m);
@@ -500,6 +538,14 @@ impl CellFile {
                     tilt: m.tilt_nm_rad,
                     twist: m.twist_nm_rad,
                     damping_ratio: m.damping_ratio,
+                },
+                structure: ArmStructure {
+                    lateral: self.structure.lateral_n_m,
+                    axial: self.structure.axial_n_m,
+                    tilt: self.structure.tilt_nm_rad,
+                    twist: self.structure.twist_nm_rad,
+                    damping_ratio: self.structure.damping_ratio,
+                    link_mass: self.structure.link_mass_kg,
                 },
                 servo: ServoParams {
                     latency: self.servo.latency_ms / 1e3,

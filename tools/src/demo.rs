@@ -185,17 +185,17 @@ impl Default for DemoOptions {
             out: PathBuf::from("out/demo"),
             progress: true,
             cell: VirtualCell::compiled(default_robot()),
-            cell_source: "compiled-in defaults (tools/cells/j519.toml)".into(),
+            cell_source: "compiled-in defaults (tools/cells/paper.toml)".into(),
             depth_tolerance: DEPTH_TOLERANCE,
             task: TaskOverrides::default(),
         }
     }
 }
 
-/// The robot profile `pegctl demo` runs without `--robot` or `--cell`: Stream Motion at
-/// the virtual FANUC's cycle, which is what the trials run on.
+/// The robot profile `pegctl demo` runs without `--robot` or `--cell`: the loop the
+/// paper's Theorem 1 models, on the cell calibrated on the paper's own trial.
 pub fn default_robot() -> RobotProfile {
-    RobotProfile::j519(crate::virtual_fanuc::Config::default().cycle)
+    RobotProfile::paper()
 }
 
 /// The depth the trials insert to, m (`InsertionSettings::paper`: [P] "the insertion
@@ -337,7 +337,8 @@ pub fn feed_only() -> Result<CellGmr, Error> {
 
 /// The loop the delay-aware check models for this cell: its own cycle, buffer, servo
 /// (or velocity loop) and chain, the jerk limiter's lag for the largest step the law
-/// commands (pessimistic), and the chain in series with the contact as the stiffness:
+/// commands (pessimistic), and the chain behind the arm's structure in series with the
+/// contact as the stiffness:
 /// laterally and axially the contact's normal stiffness; in tilt the contact's rotational one,
 /// that stiffness at the peg's radius (`k r²`, a rim contact rotating the peg about the
 /// opposite one: the stiffest lever a contact on the peg has).
@@ -347,13 +348,11 @@ pub fn cell_loop(cell: &VirtualCell, gain_margin: f64) -> Result<LoopSettings, D
     let j519 = LoopSettings::j519(cell.robot.cycle() * 1e3)?;
     let physics = &cell.physics;
     let series = |a: f64, b: f64| 1.0 / (1.0 / a + 1.0 / b);
-    let lateral = series(physics.joint.lateral, physics.contact.stiffness);
-    let axial = series(physics.joint.axial, physics.contact.stiffness);
+    let chain = physics.joint.behind(&physics.structure);
+    let lateral = series(chain.lateral, physics.contact.stiffness);
+    let axial = series(chain.axial, physics.contact.stiffness);
     let radius = physics.geometry.peg_diameter / 2.0;
-    let tilt = series(
-        physics.joint.tilt,
-        physics.contact.stiffness * radius * radius,
-    );
+    let tilt = series(chain.tilt, physics.contact.stiffness * radius * radius);
     let (transport, servo, arm) = match (cell.robot, cell.robot.fanuc()) {
         (RobotProfile::Paper(arm), _) => (arm.cycle, None, Some(arm.settings())),
         (RobotProfile::J519 { cycle }, fanuc) => {

@@ -2,6 +2,7 @@
 //! real cell: the virtual FANUC (Stream Motion on UDP), the virtual Mini45 (CAN), the
 //! virtual HDD, the peg-hole physics, and the cell that wires them together.
 
+pub mod calibration;
 pub mod cell;
 pub mod cell_file;
 pub mod demo;

@@ -17,7 +17,7 @@ use host::loop_settings::ArmSettings;
 
 use crate::physics::arm::VelocityPi;
 use crate::physics::geometry::Geometry;
-use crate::physics::sim::{CellConfig, Drive, JointParams, ServoParams};
+use crate::physics::sim::{ArmStructure, CellConfig, Drive, JointParams, ServoParams};
 use crate::virtual_fanuc::{self, START_MOVE_DOCUMENTED};
 
 /// The robot and the loop around it.
@@ -99,6 +99,47 @@ impl VelocityPiArm {
             ki: self.ki,
             period: self.cycle,
         }
+    }
+}
+
+/// A small six-axis arm's structure at the tool, measured: "Modal stiffness (× 10⁴
+/// N/m)" 3.12–5.62 (mean 3.97) at 110.21–122.34 Hz (mean 117.05), damping ratio
+/// 1.983–3.623 % (mean 2.62), 20 hammer tests over 5 poses and 4 directions (Sci. Rep.
+/// 2024, article s41598-024-61362-2, Table 3). In range of the effective stiffness
+/// measured in aluminium peg-in-hole, 1e4–1e5 N/m (Wilson & Pham, arXiv 2003.03047).
+/// No figure was found for the LR Mate 200iD/7L itself.
+pub const ARM_STIFFNESS_RANGE: [f64; 2] = [3.12e4, 5.62e4];
+/// The damping ratio range of the same table, no unit.
+pub const ARM_DAMPING_RANGE: [f64; 2] = [0.01983, 0.03623];
+/// The same table's mean modal frequency, Hz: with the stiffness it gives the
+/// link-side mass that moves with the flange, `k / (2π f)²` (0.055–0.105 kg over the
+/// table's rows).
+pub const ARM_MODAL_FREQUENCY_HZ: f64 = 117.05;
+/// The lever from the wrist's J5 axis to the sensor origin, m: the LR Mate 200iD's
+/// J5→flange 80 mm (`host::stream_motion::kinematics`) and the sensor's 30 mm below the
+/// flange (`trials`' *assumed* offset).
+pub const WRIST_LEVER: f64 = 0.11;
+/// The arm's stiffness (N/m) and damping ratio calibrated on [P]'s one measured trial
+/// (Figs. 12–13), inside [`ARM_STIFFNESS_RANGE`] and [`ARM_DAMPING_RANGE`]
+/// (docs/physics.md, "Calibration"; `tools/tests/calibration.rs` pins it).
+pub const ARM_CALIBRATED: (f64, f64) = (3.12e4, 0.0262);
+
+/// The LR Mate's structure at a lateral `stiffness` (N/m) and `damping_ratio`:
+/// - axial: no figure found (the modal test measured the lateral directions only);
+///   *assumed* equal to the lateral;
+/// - tilt and twist: the lateral compliance taken as a rotation about J5,
+///   `k · WRIST_LEVER²` (484 N·m/rad at 4e4 N/m; a compliance at the shoulder, 0.6 m
+///   off, would give 1.4e4): *assumed*, swept in docs/physics.md;
+/// - the link-side mass `k / (2π f)²` at [`ARM_MODAL_FREQUENCY_HZ`].
+pub fn lr_mate_structure(stiffness: f64, damping_ratio: f64) -> ArmStructure {
+    let tilt = stiffness * WRIST_LEVER * WRIST_LEVER;
+    ArmStructure {
+        lateral: stiffness,
+        axial: stiffness,
+        tilt,
+        twist: tilt,
+        damping_ratio,
+        link_mass: stiffness / (std::f64::consts::TAU * ARM_MODAL_FREQUENCY_HZ).powi(2),
     }
 }
 
@@ -195,14 +236,11 @@ impl RobotProfile {
         }
     }
 
-    /// The flange–peg chain on this profile's robot: the sensor and the peg behind the
-    /// paper's dynamic arm (its structure is the rigid body of Theorem 1's `M_x`), the
-    /// sensor, peg and arm structure behind Stream Motion's kinematic servo.
+    /// The flange–peg chain on this profile's robot: the sensor and the peg
+    /// ([`JointParams::sensor_and_peg`]), behind the arm's structure
+    /// ([`lr_mate_structure`]) on both profiles.
     pub fn chain(&self, geometry: &Geometry) -> JointParams {
-        match self {
-            Self::Paper(_) => JointParams::sensor_and_peg(geometry),
-            Self::J519 { .. } => JointParams::stiff_chain(geometry),
-        }
+        JointParams::sensor_and_peg(geometry)
     }
 
     /// `physics` driven by this profile's robot. The chain (`joint`) and the servo stay
@@ -214,13 +252,15 @@ impl RobotProfile {
         }
     }
 
-    /// The default cell on this profile: the stiff chain of [`Self::chain`] (no
-    /// compliant mount), this profile's servo, driven by this profile's robot, read by
-    /// a Mini45 with a measured one's gauge noise.
+    /// The default cell on this profile: the chain of [`Self::chain`] behind the LR
+    /// Mate's calibrated structure ([`lr_mate_structure`] at [`ARM_CALIBRATED`]), this
+    /// profile's servo, driven by this profile's robot, read by a Mini45 with a measured
+    /// one's gauge noise.
     pub fn physics(&self) -> CellConfig {
         let base = CellConfig::default();
         self.apply(CellConfig {
             joint: self.chain(&base.geometry),
+            structure: lr_mate_structure(ARM_CALIBRATED.0, ARM_CALIBRATED.1),
             servo: self.servo().unwrap_or(base.servo),
             gauge_noise_counts: crate::mini45::MEASURED_GAUGE_NOISE_COUNTS,
             ..base

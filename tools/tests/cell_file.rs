@@ -8,8 +8,10 @@ use rand::rngs::StdRng;
 use tools::cell_file::{SHIPPED, VirtualCell};
 use tools::demo::{CONDITIONS, capture_range};
 use tools::physics::geometry::Geometry;
-use tools::physics::sim::JointParams;
-use tools::robot::RobotProfile;
+use tools::physics::sim::{ArmStructure, JointParams};
+use tools::robot::{
+    ARM_CALIBRATED, ARM_DAMPING_RANGE, ARM_STIFFNESS_RANGE, RobotProfile, lr_mate_structure,
+};
 use tools::trials::{Misalignment, MisalignmentDraw, misalignment};
 
 const J519: &str = include_str!("../cells/j519.toml");
@@ -26,27 +28,43 @@ fn error(text: &str) -> String {
 fn the_shipped_files_are_the_compiled_in_cell() {
     let paper = VirtualCell::shipped("paper").expect("paper.toml parses");
     assert_eq!(paper, VirtualCell::compiled(RobotProfile::paper()));
+    assert_eq!(paper, VirtualCell::compiled(tools::demo::default_robot()));
     let j519 = VirtualCell::shipped("j519").expect("j519.toml parses");
     assert_eq!(
         j519,
         VirtualCell::compiled(RobotProfile::j519(Duration::from_millis(8)))
     );
-    assert_eq!(j519, VirtualCell::compiled(tools::demo::default_robot()));
+    let stiff = VirtualCell::shipped("stiff").expect("stiff.toml parses");
+    assert_eq!(stiff, VirtualCell::stiff());
     // To the bit, not within a tolerance.
-    assert_eq!(j519.physics, tools::demo::default_robot().physics());
-    assert_eq!(paper.physics, RobotProfile::paper().physics());
+    assert_eq!(paper.physics, tools::demo::default_robot().physics());
     assert_eq!(j519.conditions, CONDITIONS);
     assert_eq!(j519.draw, MisalignmentDraw::PerAxis);
     // The paper's chamfered peg, in the file and in the code's default.
     assert_eq!(j519.physics.geometry.peg_chamfer, 1e-3);
     assert_eq!(Geometry::default().peg_chamfer, 1e-3);
-    assert_eq!(SHIPPED.len(), 2);
+    assert_eq!(SHIPPED.len(), 3);
     assert!(VirtualCell::shipped("kuka").is_err());
-    // Each profile on its own stiff chain: the sensor, peg and arm structure behind
-    // Stream Motion's servo; the sensor and peg behind the paper's dynamic arm.
+    // Every cell's flange–peg chain is the sensor and the peg; behind it the LR Mate's
+    // calibrated structure on paper and j519, the survey's stiff arm on stiff, whose
+    // chain in all is today's stiff one.
     let g = Geometry::default();
-    assert_eq!(j519.physics.joint, JointParams::stiff_chain(&g));
-    assert_eq!(paper.physics.joint, JointParams::sensor_and_peg(&g));
+    let calibrated = lr_mate_structure(ARM_CALIBRATED.0, ARM_CALIBRATED.1);
+    for cell in [&paper, &j519, &stiff] {
+        assert_eq!(cell.physics.joint, JointParams::sensor_and_peg(&g));
+    }
+    assert_eq!(paper.physics.structure, calibrated);
+    assert_eq!(j519.physics.structure, calibrated);
+    assert_eq!(stiff.physics.structure, ArmStructure::STIFF);
+    let behind = stiff.physics.joint.behind(&stiff.physics.structure);
+    let chain = JointParams::stiff_chain(&g);
+    assert!((behind.lateral / chain.lateral - 1.0).abs() < 1e-12);
+    assert!((behind.axial / chain.axial - 1.0).abs() < 1e-12);
+    assert_eq!((behind.tilt, behind.damping_ratio), (chain.tilt, 0.7));
+    assert!(matches!(stiff.robot, RobotProfile::J519 { .. }));
+    // The calibrated stiffness and damping inside their sourced ranges.
+    assert!((ARM_STIFFNESS_RANGE[0]..=ARM_STIFFNESS_RANGE[1]).contains(&calibrated.lateral));
+    assert!((ARM_DAMPING_RANGE[0]..=ARM_DAMPING_RANGE[1]).contains(&calibrated.damping_ratio));
 }
 
 #[test]
@@ -70,7 +88,10 @@ fn an_unknown_key_a_wrong_type_and_a_missing_key_are_named() {
     assert!(e.contains("line"), "the line is shown: {e}");
     let table = J519.replace("[servo]", "[servvo]");
     assert!(error(&table).contains("servvo"), "{}", error(&table));
-    let typed = J519.replace("lateral_n_m = 939053.9974635345", "lateral_n_m = \"stiff\"");
+    let typed = J519.replace(
+        "lateral_n_m = 15407967.026248772",
+        "lateral_n_m = \"stiff\"",
+    );
     let e = error(&typed);
     assert!(e.contains("lateral_n_m") && e.contains("line"), "{e}");
     let missing = J519.replace("substep_us = 50.0", "");
@@ -89,20 +110,42 @@ fn an_unknown_key_a_wrong_type_and_a_missing_key_are_named() {
 
 #[test]
 fn a_negative_stiffness_nan_and_other_bad_values_are_each_named_with_their_line() {
-    let negative = J519.replace(
-        "axial_n_m = 1953404.473615536",
-        "axial_n_m = -1953404.473615536",
-    );
+    let negative = J519.replace("axial_n_m = 31200.0 ", "axial_n_m = -31200.0 ");
     let e = error(&negative);
     assert!(
-        e.contains("mount.axial_n_m (line") && e.contains("must be positive"),
+        e.contains("structure.axial_n_m (line") && e.contains("must be positive"),
         "{e}"
     );
     let line = J519
         .lines()
-        .position(|l| l.starts_with("axial_n_m"))
+        .position(|l| l.starts_with("axial_n_m = 31200.0"))
         .map(|n| n + 1);
     assert!(e.contains(&format!("line {}", line.unwrap_or(0))), "{e}");
+    let mount = J519.replace(
+        "axial_n_m = 83845151.03436327",
+        "axial_n_m = -83845151.03436327",
+    );
+    assert!(
+        error(&mount).contains("mount.axial_n_m"),
+        "{}",
+        error(&mount)
+    );
+    // A rigid arm is `inf`; a NaN stiffness, a NaN damping ratio or a negative link mass
+    // is not an arm.
+    let rigid = J519.replace("tilt_nm_rad = 377.52 ", "tilt_nm_rad = inf ");
+    assert!(VirtualCell::parse(&rigid, "cell.toml").is_ok());
+    let arm = J519
+        .replace("tilt_nm_rad = 377.52 ", "tilt_nm_rad = nan ")
+        .replace("damping_ratio = 0.0262 ", "damping_ratio = nan ")
+        .replace("link_mass_kg = 0.0576", "link_mass_kg = -0.0576");
+    let e = error(&arm);
+    for key in [
+        "structure.tilt_nm_rad",
+        "structure.damping_ratio",
+        "structure.link_mass_kg",
+    ] {
+        assert!(e.contains(key), "{key} not in {e}");
+    }
     let nan = J519.replace("friction = 0.3", "friction = nan");
     let e = error(&nan);
     assert!(

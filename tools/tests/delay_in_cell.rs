@@ -13,18 +13,21 @@
 //!
 //! The feed row, on the sourced stiff chain with the tip landing on the flat top face
 //! from 50 µm above: the derived feed (0.29 mm/s on this loop) peaks at 29 N and holds
-//! there; twice its critical speed peaks at 87 N; the paper's 10 mm/s at 624 N.
+//! there; twice its critical speed peaks at 87 N; the paper's 10 mm/s at 624 N. On the
+//! `paper` arm behind the calibrated structure the check passes the paper's own feed,
+//! which peaks at 9.3 N and settles at the closed form's 6.7 N; behind a rigid one
+//! (the cell before issue 22) it derives 1.76 mm/s and the paper's feed peaks at 85 N.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // a test fails by panicking
 use std::collections::VecDeque;
 
 use host::delay_check::{
     AxisLoop, CellLoops, GainMargin, LoopProfile, StiffnessRange, critical_gain, derived_feed,
 };
-use nalgebra::{Isometry3, Translation3, Vector3};
+use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use shared::admittance::FeedLaw;
 use tools::cell_file::VirtualCell;
 use tools::demo::cell_loop;
-use tools::physics::sim::{Cell, CellConfig, JointParams};
+use tools::physics::sim::{ArmStructure, Cell, CellConfig, JointParams};
 use tools::robot::RobotProfile;
 
 const CYCLE: f64 = 8e-3;
@@ -193,17 +196,32 @@ fn the_derived_feed_meets_the_top_face_under_the_force_limit_and_the_papers_trip
 }
 
 /// The resisting axial force (N) each 1 ms cycle under the feed law alone on the
-/// `paper` profile (the arm under its velocity PI, behind the sensor–peg chain), the
-/// tip starting `gap` m above the flat top face: as `tools::cell`'s arm link drives
-/// it, each cycle the wrench of the last one sets the velocity reference for this one.
-fn paper_feed_run(feed: FeedLaw, gap: f64, cycles: usize) -> Vec<f64> {
+/// `paper` profile (the arm under its velocity PI, behind `structure` and the sensor–peg
+/// chain), the tip starting `gap` m above the flat top face, the peg tilted by `tilt`
+/// rad: as `tools::cell`'s arm link drives it, each cycle the wrench of the last one sets
+/// the velocity reference for this one.
+fn paper_feed_run(
+    structure: ArmStructure,
+    tilt: f64,
+    feed: FeedLaw,
+    gap: f64,
+    cycles: usize,
+) -> Vec<f64> {
     let robot = RobotProfile::paper();
-    let config = robot.physics();
+    let config = CellConfig {
+        structure,
+        ..robot.physics()
+    };
     let cycle = robot.cycle();
     let length = config.geometry.peg_length;
-    let at = |z: f64| Isometry3::from(Translation3::new(OFFSET, 0.0, length + z));
+    let at = |z: f64| {
+        Isometry3::from_parts(
+            Translation3::new(OFFSET, 0.0, length + z),
+            UnitQuaternion::from_euler_angles(tilt, 0.0, 0.0),
+        )
+    };
     let mut cell = Cell::new(config, at(gap));
-    cell.advance(0.05);
+    cell.advance(1.0); // the arm's mode (ζ 2.6 %) rung out
     let hanging = cell.sensor_wrench()[2];
     let mut reference = at(gap);
     let mut forces = Vec::with_capacity(cycles);
@@ -218,9 +236,62 @@ fn paper_feed_run(feed: FeedLaw, gap: f64, cycles: usize) -> Vec<f64> {
     forces
 }
 
+/// The mean, the rms spread and the range of `tail`.
+fn settled(tail: &[f64]) -> (f64, f64, f64, f64) {
+    let mean = tail.iter().sum::<f64>() / tail.len() as f64;
+    let spread = (tail.iter().map(|f| (f - mean).powi(2)).sum::<f64>() / tail.len() as f64).sqrt();
+    let (lo, hi) = tail.iter().fold((f64::INFINITY, 0.0f64), |(lo, hi), &f| {
+        (lo.min(f), hi.max(f))
+    });
+    (mean, spread, lo, hi)
+}
+
 #[test]
-fn on_the_paper_arm_the_derived_feed_settles_on_the_face_and_a_refused_one_bounces() {
+fn on_the_calibrated_paper_arm_the_papers_feed_passes_the_check_and_settles_on_the_face() {
     let cell = VirtualCell::compiled(RobotProfile::paper());
+    let (loops, _) = cell_loop(&cell, GainMargin::SIX_DB.value())
+        .unwrap()
+        .loops()
+        .unwrap();
+    let paper = FeedLaw::default();
+    // Behind the arm's own compliance the feed row passes the paper's 10 mm/s.
+    let derived = derived_feed(&loops, GainMargin::SIX_DB, paper).unwrap();
+    assert_eq!(derived, paper);
+    let RobotProfile::Paper(arm) = cell.robot else {
+        unreachable!("the paper profile")
+    };
+    // From 50 µm above, the peg tilted 0.57° (so the rim meets the face at a point:
+    // a rim lying flat on a face chatters in the contact model, docs/physics.md): no
+    // force-limit peak, then a steady push where F = K_P a (F_stop − F), as below.
+    let cycles = 1500;
+    let forces = paper_feed_run(cell.physics.structure, 0.01, paper, 50e-6, cycles);
+    let peak_paper = peak(&forces);
+    let (mean, spread, lo, hi) = settled(&forces[cycles - 200..]);
+    let ka = arm.kp.0 * f64::from(paper.admittance());
+    let expected = f64::from(paper.stop_force) * ka / (1.0 + ka);
+    println!(
+        "calibrated arm, the paper's 10 mm/s: peak {peak_paper:.1} N, settled {mean:.3} ± {spread:.3} N ({lo:.3}–{hi:.3}), closed form {expected:.3} N"
+    );
+    assert!(peak_paper < 40.0, "peak {peak_paper} N");
+    // Pressed on the face throughout: the arm's lightly damped mode (ζ 2.6 %) ripples
+    // under the 1 kHz law (8 % rms measured) and never lifts the peg off.
+    assert!(
+        spread < 0.12 * mean && lo > 0.6 * mean,
+        "{mean} ± {spread} N, {lo}–{hi} N"
+    );
+    assert!(
+        (mean - expected).abs() < 0.05 * expected,
+        "{mean} N against {expected} N"
+    );
+}
+
+#[test]
+fn on_the_rigid_paper_arm_the_derived_feed_settles_on_the_face_and_a_refused_one_bounces() {
+    // The paper profile's arm with no structure compliance: the 10 kg motor side behind
+    // the sensor–peg chain alone (the cell before the arm's compliance, issue 22).
+    let mut cell = VirtualCell::compiled(RobotProfile::paper());
+    cell.physics.structure = ArmStructure::RIGID;
+    let rigid = cell.physics.structure;
     let (loops, _) = cell_loop(&cell, GainMargin::SIX_DB.value())
         .unwrap()
         .loops()
@@ -239,39 +310,32 @@ fn on_the_paper_arm_the_derived_feed_settles_on_the_face_and_a_refused_one_bounc
     // F = K_P a (F_stop − F): F = F_stop K_P a / (1 + K_P a).
     let gap = 50e-6;
     let cycles = 1500;
-    let forces = paper_feed_run(derived, gap, cycles);
+    let forces = paper_feed_run(rigid, 0.0, derived, gap, cycles);
     let peak_derived = peak(&forces);
-    let tail = &forces[cycles - 200..];
-    let settled = tail.iter().sum::<f64>() / tail.len() as f64;
-    let spread =
-        (tail.iter().map(|f| (f - settled).powi(2)).sum::<f64>() / tail.len() as f64).sqrt();
+    let (mean, spread, lo, hi) = settled(&forces[cycles - 200..]);
     let ka = arm.kp.0 * f64::from(derived.admittance());
     let expected = f64::from(derived.stop_force) * ka / (1.0 + ka);
     println!(
-        "paper arm: derived {:.3} mm/s (critical {:.4} mm/s/N): peak {peak_derived:.1} N, settled {settled:.3} ± {spread:.3} N, closed form {expected:.3} N",
+        "rigid arm: derived {:.3} mm/s (critical {:.4} mm/s/N): peak {peak_derived:.1} N, settled {mean:.3} ± {spread:.3} N ({lo:.3}–{hi:.3}), closed form {expected:.3} N",
         derived.feed_speed * 1e3,
         critical * 1e3
     );
-    let (lo, hi) = tail.iter().fold((f64::INFINITY, 0.0f64), |(lo, hi), &f| {
-        (lo.min(f), hi.max(f))
-    });
-    println!("  tail {lo:.3}–{hi:.3} N");
     assert!(peak_derived < limit, "peak {peak_derived} N");
     // It stays pressed on the face: the ripple (a few per cent to ~10 % rms of small
     // stick–slip bursts, which differ between builds' rounding) never lifts it off.
     assert!(
-        spread < 0.15 * settled && lo > 0.5 * settled && hi < 2.0 * settled,
-        "{settled} N ± {spread} N, {lo}–{hi} N"
+        spread < 0.15 * mean && lo > 0.5 * mean && hi < 2.0 * mean,
+        "{mean} N ± {spread} N, {lo}–{hi} N"
     );
     assert!(
-        (settled - expected).abs() < 0.1 * expected,
-        "{settled} N against {expected} N"
+        (mean - expected).abs() < 0.1 * expected,
+        "{mean} N against {expected} N"
     );
 
     // The paper's 10 mm/s: the 10 kg arm meets the face at 10 mm/s, an impact of
     // about v √(k m) = 68 N, past the limit before the loop can react.
-    let peak_paper = peak(&paper_feed_run(paper, gap, 100));
-    println!("paper arm, the paper's 10 mm/s: peak {peak_paper:.1} N");
+    let peak_paper = peak(&paper_feed_run(rigid, 0.0, paper, gap, 100));
+    println!("rigid arm, the paper's 10 mm/s: peak {peak_paper:.1} N");
     assert!(peak_paper > limit, "peak {peak_paper} N");
 
     // Twice the critical speed (the check refuses it): the arm's mass rings on the
@@ -280,11 +344,8 @@ fn on_the_paper_arm_the_derived_feed_settles_on_the_face_and_a_refused_one_bounc
         feed_speed: (2.0 * critical * f64::from(paper.stop_force)) as f32,
         ..paper
     };
-    let forces = paper_feed_run(refused, gap, cycles);
-    let tail = &forces[cycles - 200..];
-    let (lo, hi) = tail.iter().fold((f64::INFINITY, 0.0f64), |(lo, hi), &f| {
-        (lo.min(f), hi.max(f))
-    });
-    println!("paper arm, 2× critical: tail {lo:.2}–{hi:.2} N");
+    let forces = paper_feed_run(rigid, 0.0, refused, gap, cycles);
+    let (_, _, lo, hi) = settled(&forces[cycles - 200..]);
+    println!("rigid arm, 2× critical: tail {lo:.2}–{hi:.2} N");
     assert!(hi - lo > 1.0 && lo < 0.1, "it bounces: {lo}–{hi} N");
 }

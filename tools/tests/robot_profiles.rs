@@ -8,7 +8,7 @@ use host::controller::Outcome;
 use nalgebra::{Isometry3, Vector3};
 use tools::demo::feed_only;
 use tools::physics::arm::VelocityPi;
-use tools::physics::sim::{Cell, CellConfig, Drive, JointParams};
+use tools::physics::sim::{ArmStructure, Cell, CellConfig, Drive, JointParams};
 use tools::robot::{ProfileError, RobotProfile, VelocityPiArm};
 use tools::trials::{self, CellError, CellTrial, Misalignment};
 
@@ -48,12 +48,14 @@ fn arm(kp: f64, ki: f64, period: f64) -> VelocityPi {
     }
 }
 
-/// The paper profile's chain and `drive`, no gravity (the arm compensates the payload's
-/// anyway; without it the peg does not settle first).
+/// The paper profile's chain and `drive` on a rigid arm structure (the motor side's PI
+/// alone, whose closed forms these tests check), no gravity (the arm compensates the
+/// payload's anyway; without it the peg does not settle first).
 fn cell_with(drive: VelocityPi, mount: Isometry3<f64>) -> Cell {
     let base = RobotProfile::paper().physics();
     let config = CellConfig {
         drive: Drive::VelocityPi(drive),
+        structure: ArmStructure::RIGID,
         gravity: 0.0,
         ..base
     };

@@ -16,10 +16,11 @@ use tools::trials::MisalignmentDraw;
     name = "pegctl demo",
     bin_name = "pegctl demo",
     about = "Teach and insert in the virtual cell: Table I with baselines",
-    after_help = "The cell: without --cell, the shipped tools/cells/<--robot>.toml (j519 \
-                  without --robot); with --cell FILE, that file, and --robot, if given, \
-                  replaces its [robot] table (j519 at the file's cycle_ms if it names one, \
-                  else 8 ms); --misalignment replaces its draw."
+    after_help = "The cell: without --cell, the shipped tools/cells/<--robot>.toml (paper \
+                  without --robot; stiff is j519 on the survey's stiff arm); with --cell \
+                  FILE, that file, and --robot, if given, replaces its [robot] table (j519 \
+                  and stiff: j519 at the file's cycle_ms if it names one, else 8 ms); \
+                  --misalignment replaces its draw."
 )]
 struct Args {
     /// Seed of the whole run (demonstrations, fit, misalignments).
@@ -74,6 +75,7 @@ struct Args {
 enum Robot {
     Paper,
     J519,
+    Stiff,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -87,6 +89,7 @@ fn cell(a: &Args) -> Result<(VirtualCell, String), String> {
     let robot_name = |r: Robot| match r {
         Robot::Paper => "paper",
         Robot::J519 => "j519",
+        Robot::Stiff => "stiff",
     };
     let (mut cell, mut source) = match (&a.cell, a.robot) {
         (Some(path), _) => (
@@ -94,7 +97,7 @@ fn cell(a: &Args) -> Result<(VirtualCell, String), String> {
             path.display().to_string(),
         ),
         (None, robot) => {
-            let name = robot.map_or("j519", robot_name);
+            let name = robot.map_or("paper", robot_name);
             (
                 VirtualCell::shipped(name).map_err(|e| e.to_string())?,
                 format!("tools/cells/{name}.toml (shipped)"),
@@ -105,8 +108,8 @@ fn cell(a: &Args) -> Result<(VirtualCell, String), String> {
         cell.robot = match (robot, cell.robot) {
             (Robot::Paper, paper @ RobotProfile::Paper(_)) => paper,
             (Robot::Paper, _) => RobotProfile::paper(),
-            (Robot::J519, j519 @ RobotProfile::J519 { .. }) => j519,
-            (Robot::J519, _) => RobotProfile::j519(Duration::from_millis(8)),
+            (Robot::J519 | Robot::Stiff, j519 @ RobotProfile::J519 { .. }) => j519,
+            (Robot::J519 | Robot::Stiff, _) => RobotProfile::j519(Duration::from_millis(8)),
         };
         source.push_str(&format!(", robot from --robot {}", robot_name(robot)));
     }

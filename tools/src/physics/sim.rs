@@ -110,6 +110,72 @@ fn series(k: &[f64]) -> f64 {
     1.0 / k.iter().map(|k| 1.0 / k).sum::<f64>()
 }
 
+/// The robot arm's own structure between its motor side (what the servo or the velocity
+/// PI drives) and the flange: the joints' and links' compliance, and the link-side mass
+/// that moves with the flange on that compliance. Whichever loop drives the motor side,
+/// the flange and the peg hang on it.
+///
+/// The flange–peg chain behind it (the sensor and the peg, 1.5e7 N/m and more) is
+/// 300× stiffer than a small arm (3–6e4 N/m): its own mode (kHz) lies far above
+/// anything the 1 kHz sensor or loop can follow, so the physics takes it as rigid (a
+/// singular-perturbation reduction) and keeps its compliance in series with the arm's.
+/// The link-side mass rides on the peg's body at the sensor origin; the sensor reads
+/// the load on the peg's side of it (`Cell::sensor_wrench`).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ArmStructure {
+    /// Lateral stiffness at the flange (x, y), N/m; ∞ for a rigid arm.
+    pub lateral: f64,
+    /// Axial stiffness at the flange (z), N/m; ∞ for a rigid arm.
+    pub axial: f64,
+    /// Tilt stiffness at the flange (about x, y), N·m/rad; ∞ for a rigid wrist.
+    pub tilt: f64,
+    /// Twist stiffness at the flange (about z), N·m/rad; ∞ for a rigid wrist.
+    pub twist: f64,
+    /// The damping ratio of the arm's mode (the flange, link and peg on this
+    /// compliance), no unit; it replaces the chain's own when the arm is not rigid.
+    pub damping_ratio: f64,
+    /// The link-side mass that moves with the flange, kg.
+    pub link_mass: f64,
+}
+
+impl ArmStructure {
+    /// No arm compliance and no link mass: the flange is where the motor side puts it.
+    pub const RIGID: Self = Self {
+        lateral: f64::INFINITY,
+        axial: f64::INFINITY,
+        tilt: f64::INFINITY,
+        twist: f64::INFINITY,
+        damping_ratio: 0.0,
+        link_mass: 0.0,
+    };
+
+    /// The stiff chain's arm of the survey (docs/cell-parameters.md §2): 1e6 N/m lateral
+    /// and 2e6 axial, *assumed* ([`ARM_STRUCTURE_STIFFNESS`]), a rigid wrist, the chain's
+    /// damping ratio 0.7 and no link mass: the pessimistic `stiff` cell, whose chain is
+    /// [`JointParams::stiff_chain`].
+    pub const STIFF: Self = Self {
+        lateral: ARM_STRUCTURE_STIFFNESS.0,
+        axial: ARM_STRUCTURE_STIFFNESS.1,
+        tilt: f64::INFINITY,
+        twist: f64::INFINITY,
+        damping_ratio: 0.7,
+        link_mass: 0.0,
+    };
+
+    /// True if every stiffness is infinite (the chain alone holds the peg).
+    pub fn is_rigid(&self) -> bool {
+        [self.lateral, self.axial, self.tilt, self.twist]
+            .iter()
+            .all(|k| k.is_infinite())
+    }
+}
+
+impl Default for ArmStructure {
+    fn default() -> Self {
+        Self::RIGID
+    }
+}
+
 impl JointParams {
     /// The sensor and the peg between a rigid flange and the peg's rigid body, from
     /// their sources: lateral the Mini45's Kx in series with the peg's bending `3EI/L³`
@@ -147,6 +213,27 @@ impl JointParams {
             lateral: series(&[chain.lateral, ARM_STRUCTURE_STIFFNESS.0]),
             axial: series(&[chain.axial, ARM_STRUCTURE_STIFFNESS.1]),
             ..chain
+        }
+    }
+
+    /// This chain behind the arm's `structure`: each stiffness in series with the arm's,
+    /// the arm mode's damping ratio (the chain's own is shorted by its stiffness) unless
+    /// the arm is rigid.
+    pub fn behind(&self, structure: &ArmStructure) -> Self {
+        if structure.is_rigid() {
+            return *self;
+        }
+        // A rigid axis leaves the chain's stiffness as it is, to the bit.
+        let behind = |chain: f64, arm: f64| match arm.is_infinite() {
+            true => chain,
+            false => series(&[chain, arm]),
+        };
+        Self {
+            lateral: behind(self.lateral, structure.lateral),
+            axial: behind(self.axial, structure.axial),
+            tilt: behind(self.tilt, structure.tilt),
+            twist: behind(self.twist, structure.twist),
+            damping_ratio: structure.damping_ratio,
         }
     }
 
@@ -200,8 +287,11 @@ pub struct CellConfig {
     pub geometry: Geometry,
     /// Contact law.
     pub contact: ContactParams,
-    /// Flange–peg compliance. All-zero stiffness means a free peg.
+    /// Flange–peg compliance (the sensor and the peg). All-zero stiffness means a free
+    /// peg.
     pub joint: JointParams,
+    /// The arm's structure between its motor side and the flange.
+    pub structure: ArmStructure,
     /// Robot servo (used by [`Drive::Servo`]).
     pub servo: ServoParams,
     /// What drives the mount.
@@ -223,6 +313,7 @@ impl Default for CellConfig {
             geometry: Geometry::default(),
             contact: ContactParams::default(),
             joint: JointParams::default(),
+            structure: ArmStructure::RIGID,
             servo: ServoParams::default(),
             drive: Drive::Servo,
             peg_mass: 0.1,
@@ -270,7 +361,17 @@ pub struct Cell {
     linear: Vector3<f64>,
     /// Angular velocity, world.
     angular: Vector3<f64>,
+    /// The moving body: the peg, with the arm's link-side mass at its sensor origin.
+    /// Its mass, kg, its centre's height above the tip, m, and its inertia about that
+    /// centre in the peg frame.
+    mass: f64,
+    com_height: f64,
     inertia: Matrix3<f64>,
+    /// The flange–peg chain behind the arm's structure ([`JointParams::behind`]).
+    joint: JointParams,
+    /// The force the link-side mass takes from the chain before the sensor (world, N):
+    /// its weight and its inertia, from the last substep.
+    link_load: Vector3<f64>,
     servo: Servo,
     /// The arm of a [`Drive::VelocityPi`] (its pose and velocity are `servo`'s).
     arm: Option<Arm>,
@@ -299,16 +400,19 @@ impl Cell {
     /// peg hanging there at rest.
     pub fn new(config: CellConfig, mount: Isometry3<f64>) -> Self {
         let g = &config.geometry;
-        let (r, l, m) = (g.peg_diameter / 2.0, g.peg_length, config.peg_mass);
-        let inertia = Matrix3::from_diagonal(&Vector3::new(
-            m * (3.0 * r * r + l * l) / 12.0,
-            m * (3.0 * r * r + l * l) / 12.0,
-            m * r * r / 2.0,
-        ));
+        let (r, l, peg) = (g.peg_diameter / 2.0, g.peg_length, config.peg_mass);
+        // The peg, a cylinder, with the link-side mass a point at its sensor end.
+        let link = config.structure.link_mass;
+        let m = peg + link;
+        let com_height = (peg * l / 2.0 + link * l) / m;
+        let across = peg * (3.0 * r * r + l * l) / 12.0
+            + peg * (com_height - l / 2.0).powi(2)
+            + link * (l - com_height).powi(2);
+        let inertia = Matrix3::from_diagonal(&Vector3::new(across, across, peg * r * r / 2.0));
         let pose = mount * Translation3::new(0.0, 0.0, -l);
-        let j = config.joint;
-        // Tilt about the sensor end: the peg's inertia about its end, I + m (l/2)².
-        let end_inertia = inertia[(0, 0)] + m * (l / 2.0).powi(2);
+        let j = config.joint.behind(&config.structure);
+        // Tilt about the sensor end: the body's inertia about its end, I + m (l − z_c)².
+        let end_inertia = inertia[(0, 0)] + m * (l - com_height).powi(2);
         let critical = |k: f64, mass: f64| 2.0 * j.damping_ratio * (k * mass).sqrt();
         let joint_damping = [
             critical(j.lateral, m),
@@ -350,7 +454,11 @@ impl Cell {
             pose,
             linear: Vector3::zeros(),
             angular: Vector3::zeros(),
+            mass: m,
+            com_height,
             inertia,
+            joint: j,
+            link_load: Vector3::zeros(),
             servo: Servo {
                 pending: VecDeque::new(),
                 target: mount,
@@ -366,7 +474,8 @@ impl Cell {
             claimed: Vec::new(),
             tracker: ContactModel::new(config.geometry).tracker(),
             // |r × n| ≤ |r| ≤ the distance from the centre to a rim of an end face.
-            mobility_bound: 1.0 / m + ((l / 2.0).powi(2) + r * r) / inertia.diagonal().min(),
+            mobility_bound: 1.0 / m
+                + (com_height.max(l - com_height).powi(2) + r * r) / inertia.diagonal().min(),
             joint_damping,
             joint_wrench: (Vector3::zeros(), Vector3::zeros()),
             applied: (Vector3::zeros(), Vector3::zeros()),
@@ -481,16 +590,19 @@ impl Cell {
     /// i.e. the load from the environment (and gravity) on the peg, at the sensor
     /// origin, in the sensor (= peg) frame: `[F; M]`, N and N·m (f64 physics state, as
     /// the virtual sensor takes it: `tools::mini45::LoadSource`).
+    /// With an arm's link-side mass on the body, the sensor sits between it and the
+    /// peg: it reads the chain's force less what the link mass takes (its weight and
+    /// inertia; a point at the sensor origin, so no moment about it).
     pub fn sensor_wrench(&self) -> [f64; 6] {
         let rt = self.pose.rotation.inverse();
-        let f = rt * -self.joint_wrench.0;
+        let f = rt * -(self.joint_wrench.0 - self.link_load);
         let m = rt * -self.joint_wrench.1;
         [f.x, f.y, f.z, m.x, m.y, m.z]
     }
 
     /// Kinetic + gravitational + elastic (joint and contact) energy, J.
     pub fn energy(&self) -> f64 {
-        let m = self.config.peg_mass;
+        let m = self.mass;
         let rot = self.pose.rotation.to_rotation_matrix();
         let inertia_w = rot.matrix() * self.inertia * rot.matrix().transpose();
         let kinetic = 0.5 * m * self.linear.norm_squared()
@@ -505,7 +617,7 @@ impl Cell {
             })
             .sum();
         let (e_p, e_r) = self.joint_error();
-        let j = &self.config.joint;
+        let j = &self.joint;
         let rt = self.pose.rotation.inverse();
         let (lp, lr) = (rt * e_p, rt * e_r);
         let joint = 0.5 * (j.lateral * (lp.x * lp.x + lp.y * lp.y) + j.axial * lp.z * lp.z)
@@ -518,7 +630,7 @@ impl Cell {
     }
 
     fn com(&self) -> Vector3<f64> {
-        (self.pose * Point3::new(0.0, 0.0, self.config.geometry.peg_length / 2.0)).coords
+        (self.pose * Point3::new(0.0, 0.0, self.com_height)).coords
     }
 
     fn attachment(&self) -> Vector3<f64> {
@@ -579,8 +691,7 @@ impl Cell {
         let mut load = 0.0;
         for a in &self.contacts {
             let arm = rt * (a.contact.point - com).cross(&a.contact.normal);
-            let mobility =
-                1.0 / self.config.peg_mass + arm.component_mul(&arm).component_div(&inertia).sum();
+            let mobility = 1.0 / self.mass + arm.component_mul(&arm).component_div(&inertia).sum();
             load += a.contact.depth * mobility;
         }
         let b = per_depth * load;
@@ -595,14 +706,14 @@ impl Cell {
         if self.arm.is_none() {
             self.step_servo(dt);
         }
-        let m = self.config.peg_mass;
+        let m = self.mass;
         let com = self.com();
         let rot = self.pose.rotation.to_rotation_matrix();
         let r = rot.matrix();
 
         // The joint: a spring-damper between the mount and the peg's sensor end,
         // diagonal in the peg frame.
-        let j = self.config.joint;
+        let j = self.joint;
         let arm = self.attachment() - com;
         let (e_p, e_r) = self.joint_error();
         let v_end = self.linear + self.angular.cross(&arm);
@@ -700,18 +811,28 @@ impl Cell {
         let w_local = rt * self.angular;
         let inertia = self.inertia.diagonal();
         let torque_local = rt * torque - w_local.cross(&inertia.component_mul(&w_local));
-        self.angular += r * torque_local.component_div(&inertia) * dt;
+        let angular_acceleration = r * torque_local.component_div(&inertia);
+        self.angular += angular_acceleration * dt;
+        if self.config.structure.link_mass > 0.0 {
+            // The link mass at the sensor origin: what the chain spends on it, its weight
+            // and its acceleration there (rigid-body kinematics of the attachment point).
+            let at = self.angular.cross(&self.angular.cross(&arm));
+            let acceleration = force / m + angular_acceleration.cross(&arm) + at;
+            let gravity = Vector3::new(0.0, 0.0, -self.config.gravity);
+            self.link_load = (acceleration - gravity) * self.config.structure.link_mass;
+        }
         let new_com = com + self.linear * dt;
         let new_rot = UnitQuaternion::from_scaled_axis(self.angular * dt) * self.pose.rotation;
-        let half = Vector3::new(0.0, 0.0, self.config.geometry.peg_length / 2.0);
+        let half = Vector3::new(0.0, 0.0, self.com_height);
         self.pose = Isometry3::from_parts(Translation3::from(new_com - new_rot * half), new_rot);
         if let Some(arm) = self.arm.as_mut() {
-            // Gravity compensation of the payload (peg and sensor, `peg_mass`, its centre
-            // half the peg below the sensor origin), from the arm's own pose as a
-            // controller's payload model would.
+            // Gravity compensation of the payload (peg and sensor, with the link-side
+            // mass the arm's own model knows: the body's mass at its centre), from the
+            // arm's own pose as a controller's payload model would.
             let s = &mut self.servo;
             let weight = Vector3::new(0.0, 0.0, m * self.config.gravity);
-            let centre = s.rotation_of_payload_centre(self.config.geometry.peg_length);
+            let below = self.config.geometry.peg_length - self.com_height;
+            let centre = s.pose.rotation * Vector3::new(0.0, 0.0, -below);
             let gravity = (weight, centre.cross(&weight));
             let state = ArmState {
                 pose: &mut s.pose,
@@ -741,14 +862,6 @@ impl Cell {
             Translation3::from(s.pose.translation.vector + s.linear * dt),
             UnitQuaternion::from_scaled_axis(s.angular * dt) * s.pose.rotation,
         );
-    }
-}
-
-impl Servo {
-    /// The payload's centre of mass relative to the mount (world), the peg hanging
-    /// `peg_length` below it along the mount's −z.
-    fn rotation_of_payload_centre(&self, peg_length: f64) -> Vector3<f64> {
-        self.pose.rotation * Vector3::new(0.0, 0.0, -peg_length / 2.0)
     }
 }
 
@@ -818,5 +931,100 @@ mod tests {
         let h = stable_substep(1e6, 1.0, c);
         assert!((h * 1e3 * (1.0 + 2f64.sqrt()) - 1.0).abs() < 1e-12);
         assert_eq!(stable_substep(0.0, 1.0, 0.0), f64::INFINITY);
+    }
+}
+
+#[cfg(test)]
+mod arm_structure_tests {
+    use super::*;
+
+    /// The calibrated LR Mate's figures (tools::robot::lr_mate_structure at 3.12e4 N/m),
+    /// written out: this module cannot see the robot's.
+    fn arm() -> ArmStructure {
+        ArmStructure {
+            lateral: 3.12e4,
+            axial: 3.12e4,
+            tilt: 377.52,
+            twist: 377.52,
+            damping_ratio: 0.0,
+            link_mass: 0.0577,
+        }
+    }
+
+    /// A cell on the sensor–peg chain behind `structure`, held by a still servo far from
+    /// the hole.
+    fn cell(structure: ArmStructure, gravity: f64) -> Cell {
+        let geometry = Geometry::default();
+        let config = CellConfig {
+            joint: JointParams::sensor_and_peg(&geometry),
+            structure,
+            gravity,
+            ..CellConfig::default()
+        };
+        Cell::new(config, Isometry3::translation(0.05, 0.0, 0.1))
+    }
+
+    #[test]
+    fn a_rigid_arm_leaves_the_chain_as_it_is() {
+        let g = Geometry::default();
+        let chain = JointParams::sensor_and_peg(&g);
+        assert_eq!(chain.behind(&ArmStructure::RIGID), chain);
+        // In series: 1/k = 1/k_chain + 1/k_arm, the arm's ζ in place of the chain's.
+        let behind = chain.behind(&arm());
+        let expected = 1.0 / (1.0 / chain.lateral + 1.0 / 3.12e4);
+        assert!((behind.lateral / expected - 1.0).abs() < 1e-12);
+        assert_eq!(behind.damping_ratio, 0.0);
+    }
+
+    #[test]
+    fn the_sensor_reads_the_pegs_weight_not_the_links() {
+        // At rest (the sag rung out under a heavy damping) the chain holds peg and
+        // link, m g, and the sensor reads only the peg hanging below it, m_p g.
+        let structure = ArmStructure {
+            damping_ratio: 0.5,
+            ..arm()
+        };
+        let mut c = cell(structure, 9.81);
+        c.advance(0.5);
+        let f = c.sensor_wrench();
+        assert!((f[2] + 0.1 * 9.81).abs() < 1e-6, "{f:?}");
+        assert!((c.joint_wrench.0.z - 0.1577 * 9.81).abs() < 1e-6);
+    }
+
+    #[test]
+    fn the_arm_mode_rings_at_the_closed_form_frequency_and_keeps_its_energy() {
+        // No gravity, no damping: the body (peg + link) displaced 20 µm axially on the
+        // series spring oscillates at √(k / (m_p + m_l)) and its energy stays put
+        // (semi-implicit Euler: bounded, O(dt)).
+        let mut c = cell(arm(), 0.0);
+        let start = c.peg_pose();
+        let k = c.joint.axial;
+        let m = 0.1 + 0.0577;
+        let shifted = Isometry3::translation(0.0, 0.0, -20e-6) * start;
+        c.place_peg(shifted, Vector3::zeros(), Vector3::zeros());
+        let e0 = c.energy();
+        let expected = (k / m).sqrt() / std::f64::consts::TAU;
+        let dt = 1e-5;
+        let (mut crossings, mut last, mut worst) = (Vec::new(), f64::NAN, 0.0f64);
+        for i in 0..20_000 {
+            c.advance(dt);
+            let z = c.peg_pose().translation.z - start.translation.z;
+            if last < 0.0 && z >= 0.0 {
+                crossings.push(i as f64 * dt);
+            }
+            last = z;
+            worst = worst.max((c.energy() - e0).abs() / e0);
+        }
+        let periods = (crossings.len() - 1) as f64;
+        let measured = periods / (crossings[crossings.len() - 1] - crossings[0]);
+        assert!(
+            (measured / expected - 1.0).abs() < 0.01,
+            "{measured} Hz against {expected} Hz"
+        );
+        assert!(worst < 0.02, "energy moved by {worst} of itself");
+        // The sensor sees the peg's part of the chain force: m_p/(m_p + m_l) of it.
+        let f = c.sensor_wrench()[2];
+        let chain = -c.joint_wrench.0.z;
+        assert!((f / chain - 0.1 / m).abs() < 0.02, "{f} of {chain}");
     }
 }

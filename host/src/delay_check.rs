@@ -402,9 +402,16 @@ impl LoopProfile {
 /// the lag of the largest step expected is the pessimistic reading; a lag with the
 /// same mean delay has less phase at high frequency than the S-curve, so a profile
 /// may instead add the same figure to the transport delay (more pessimistic still).
+///
+/// An infinite `jerk` (no jerk shaping, the acceleration limit alone: a torque-level
+/// loop's) gives the ramp's `step / 2 accel`.
 pub fn shaping_lag(step: f64, jerk: f64, accel: f64) -> Result<f64, DelayError> {
     let step = finite("velocity step", step)?.abs();
-    let jerk = positive("jerk limit", jerk)?;
+    let jerk = if jerk == f64::INFINITY {
+        jerk
+    } else {
+        positive("jerk limit", jerk)?
+    };
     let accel = positive("acceleration limit", accel)?;
     Ok(if step <= accel * accel / jerk {
         (step / jerk).sqrt()
@@ -1545,6 +1552,10 @@ mod tests {
         let edge = shaping_lag(0.05, 5.0, 0.5).unwrap();
         assert!((edge - 0.1).abs() < 1e-12);
         assert!(shaping_lag(1e-3, 0.0, 0.5).is_err());
+        // No jerk limit: the acceleration ramp alone, half its time.
+        let ramp = shaping_lag(0.02, f64::INFINITY, 0.5).unwrap();
+        assert!((ramp - 0.02).abs() < 1e-15);
+        assert!(shaping_lag(1e-3, f64::NEG_INFINITY, 0.5).is_err());
         assert!(shaping_lag(f64::NAN, 5.0, 0.5).is_err());
     }
 

@@ -12,9 +12,14 @@ use nalgebra::{Matrix6, Vector6};
 use shared::stability::LoopGains;
 
 /// The jerk limiter's limits (`InsertionSettings::paper`'s): linear 5 m/s³, 0.5 m/s²;
-/// angular 20 rad/s³, 5 rad/s².
+/// angular 20 rad/s³, 5 rad/s². A torque-level loop has no jerk shaping
+/// ([`TORQUE_LEVEL_JERK`]): the law's acceleration limits alone.
 const JERK: (f64, f64) = (5.0, 20.0);
 const ACCEL: (f64, f64) = (0.5, 5.0);
+/// The jerk limits of a torque-level velocity loop (the `paper` profile): none. Theorem
+/// 1's velocity PI takes the admittance block's `ẋ_c` as it comes; the jerk limiter is
+/// there for Stream Motion, which faults on joint jerk.
+pub const TORQUE_LEVEL_JERK: (f64, f64) = (f64::INFINITY, f64::INFINITY);
 /// The largest twist steps the admittance law commands (its speed limits, 20 mm/s and
 /// 10 °/s): the shaping lag of the largest step is the pessimistic one.
 const LARGEST_STEP: (f64, f64) = (0.020, 0.174_532_925_199_432_95);
@@ -173,15 +178,17 @@ impl LoopSettings {
     }
 
     /// The loop Theorem 1 models: a torque-level Cartesian velocity PI at 1 kHz, one
-    /// cycle to read and one to act (2 ms, assumed), the same jerk limiter, on the
-    /// paper arm's dynamics ([`ArmSettings::paper`]), the sourced chain stiffness, 6 dB
-    /// margin.
+    /// cycle to read and one to act (2 ms, assumed), no jerk shaping
+    /// ([`TORQUE_LEVEL_JERK`]: the law's acceleration ramp alone, 20 ms and 17 ms for the
+    /// largest steps), on the paper arm's dynamics ([`ArmSettings::paper`]), the sourced
+    /// chain stiffness, 6 dB margin.
     pub fn paper() -> Result<Self, DelayError> {
+        let jerk = TORQUE_LEVEL_JERK;
         Ok(Self {
             cycle_ms: 1.0,
             transport_delay_ms: 2.0,
-            linear_shaping_lag_ms: shaping_lag(LARGEST_STEP.0, JERK.0, ACCEL.0)? * 1e3,
-            tilt_shaping_lag_ms: shaping_lag(LARGEST_STEP.1, JERK.1, ACCEL.1)? * 1e3,
+            linear_shaping_lag_ms: shaping_lag(LARGEST_STEP.0, jerk.0, ACCEL.0)? * 1e3,
+            tilt_shaping_lag_ms: shaping_lag(LARGEST_STEP.1, jerk.1, ACCEL.1)? * 1e3,
             servo_bandwidth_hz: None,
             arm: Some(ArmSettings::paper()),
             lateral_stiffness_n_per_m: LATERAL_CHAIN,

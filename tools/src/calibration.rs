@@ -96,6 +96,16 @@ impl TrialFigures {
     }
 }
 
+impl SweepPoint {
+    /// The share of the inserted trials whose figure `f` is at most [P]'s: where [P]'s
+    /// one trial falls in this cell's spread of trials (0.5: the median).
+    pub fn share_below(&self, f: fn(&TrialFigures) -> f64) -> f64 {
+        let inserted: Vec<&TrialFigures> = self.each.iter().filter(|t| t.inserted).collect();
+        let below = inserted.iter().filter(|t| f(t) <= f(&PAPER)).count();
+        below as f64 / inserted.len().max(1) as f64
+    }
+}
+
 /// The starts the calibration runs: `count` draws of Table I's condition (a) bounds
 /// (±1 mm, ±1°, per axis) from `seed`. [P] does not say where its trial started.
 pub fn starts(seed: u64, count: u64) -> Vec<trials::Misalignment> {

@@ -336,8 +336,9 @@ pub fn feed_only() -> Result<CellGmr, Error> {
 }
 
 /// The loop the delay-aware check models for this cell: its own cycle, buffer, servo
-/// (or velocity loop) and chain, the jerk limiter's lag for the largest step the law
-/// commands (pessimistic), and the chain behind the arm's structure in series with the
+/// (or velocity loop) and chain, its profile's shaping lag for the largest step the law
+/// commands (pessimistic: Stream Motion's jerk limiter on `j519`, the law's acceleration
+/// ramp alone on `paper`), and the chain behind the arm's structure in series with the
 /// contact as the stiffness:
 /// laterally and axially the contact's normal stiffness; in tilt the contact's rotational one,
 /// that stiffness at the peg's radius (`k r²`, a rim contact rotating the peg about the
@@ -345,7 +346,12 @@ pub fn feed_only() -> Result<CellGmr, Error> {
 /// `paper`: the arm's own dynamics under its velocity PI (`[delay.arm]`), which the
 /// contact loads, one cycle from the wrench to the new velocity reference.
 pub fn cell_loop(cell: &VirtualCell, gain_margin: f64) -> Result<LoopSettings, DemoError> {
-    let j519 = LoopSettings::j519(cell.robot.cycle() * 1e3)?;
+    // The profile's own shaping: Stream Motion's jerk limiter, or the torque-level
+    // loop's acceleration ramp alone.
+    let preset = match cell.robot {
+        RobotProfile::Paper(_) => LoopSettings::paper()?,
+        RobotProfile::J519 { cycle } => LoopSettings::j519(cycle.as_secs_f64() * 1e3)?,
+    };
     let physics = &cell.physics;
     let series = |a: f64, b: f64| 1.0 / (1.0 / a + 1.0 / b);
     let chain = physics.joint.behind(&physics.structure);
@@ -373,7 +379,7 @@ pub fn cell_loop(cell: &VirtualCell, gain_margin: f64) -> Result<LoopSettings, D
         tilt_stiffness_nm_per_rad: [tilt, tilt],
         axial_stiffness_n_per_m: [axial, axial],
         gain_margin,
-        ..j519
+        ..preset
     })
 }
 

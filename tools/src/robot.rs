@@ -13,12 +13,17 @@
 
 use std::time::Duration;
 
-use host::loop_settings::ArmSettings;
+use host::loop_settings::{ArmSettings, TORQUE_LEVEL_JERK};
 
 use crate::physics::arm::VelocityPi;
 use crate::physics::geometry::Geometry;
 use crate::physics::sim::{ArmStructure, CellConfig, Drive, JointParams, ServoParams};
 use crate::virtual_fanuc::{self, START_MOVE_DOCUMENTED};
+
+/// The jerk limits on Stream Motion: the insertion controller's defaults
+/// (`host::controller::InsertionSettings::paper`), *assumed* against the virtual
+/// mirror's unverified tables (docs/controller.md).
+pub const J519_JERK: (f64, f64) = (5.0, 20.0);
 
 /// The robot and the loop around it.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -119,10 +124,13 @@ pub const ARM_MODAL_FREQUENCY_HZ: f64 = 117.05;
 /// J5→flange 80 mm (`host::stream_motion::kinematics`) and the sensor's 30 mm below the
 /// flange (`trials`' *assumed* offset).
 pub const WRIST_LEVER: f64 = 0.11;
-/// The arm's stiffness (N/m) and damping ratio calibrated on [P]'s one measured trial
-/// (Figs. 12–13), inside [`ARM_STIFFNESS_RANGE`] and [`ARM_DAMPING_RANGE`]
-/// (docs/physics.md, "Calibration"; `tools/tests/calibration.rs` pins it).
-pub const ARM_CALIBRATED: (f64, f64) = (3.12e4, 0.0262);
+/// The arm's stiffness (N/m) and damping ratio of the shipped cells: the modal test's
+/// means. Checked on [P]'s one measured trial (Figs. 12–13) over the sourced ranges
+/// (docs/physics.md, "Calibration"; `tools/tests/calibration.rs`): at every stiffness
+/// and damping in them [P]'s peak force, peak torque and total time fall at the 24–41st
+/// percentile of the cell's inserted trials, so the trial does not pin either; the most
+/// likely value, the table's mean, is kept.
+pub const ARM_CALIBRATED: (f64, f64) = (3.97e4, 0.0262);
 
 /// The LR Mate's structure at a lateral `stiffness` (N/m) and `damping_ratio`:
 /// - axial: no figure found (the modal test measured the lateral directions only);
@@ -225,6 +233,17 @@ impl RobotProfile {
                 latency: 2.0 * cycle.as_secs_f64(),
                 bandwidth_hz: ServoParams::default().bandwidth_hz,
             }),
+        }
+    }
+
+    /// The jerk limits the insertion controller shapes its twist with on this profile:
+    /// Stream Motion's (`InsertionSettings::paper`'s 5 m/s³ and 20 rad/s³: the J519
+    /// interface faults on joint jerk); none on the torque-level loop
+    /// ([`TORQUE_LEVEL_JERK`]), which takes the law's twist as it comes.
+    pub fn jerk(&self) -> (f64, f64) {
+        match self {
+            Self::Paper(_) => TORQUE_LEVEL_JERK,
+            Self::J519 { .. } => J519_JERK,
         }
     }
 

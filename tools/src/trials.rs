@@ -269,8 +269,8 @@ impl From<std::io::Error> for CellError {
 /// `start`. The profile sets the physics' drive (and, for `j519`, its servo: see
 /// [`RobotProfile::apply`]); the chain (`physics.joint`) is the caller's
 /// ([`RobotProfile::physics`] gives the profile's stiff default). `adjust` changes the
-/// paper's task settings (feed law, limits, search) before the run (the cycle is the
-/// profile's); `injection` injects faults (`link_lost_at` only where there is a link,
+/// paper's task settings (feed law, limits, search) before the run (the cycle and the
+/// jerk limits are the profile's); `injection` injects faults (`link_lost_at` only where there is a link,
 /// `j519`).
 pub fn run(
     gmr: &CellGmr,
@@ -302,6 +302,7 @@ pub fn run(
     let mut settings = InsertionSettings::paper(sensor_in_flange, length, APPROACH, &home);
     adjust(&mut settings);
     settings.cycle = cycle;
+    settings.jerk = profile.jerk();
     let controller = |flange: &Isometry3<f64>| Insertion::new(gmr.clone(), settings, flange);
     let mut injection = injection;
     let (report, robot_commands, link, robot) = match fanuc {

@@ -110,7 +110,7 @@ fn an_unknown_key_a_wrong_type_and_a_missing_key_are_named() {
 
 #[test]
 fn a_negative_stiffness_nan_and_other_bad_values_are_each_named_with_their_line() {
-    let negative = J519.replace("axial_n_m = 31200.0 ", "axial_n_m = -31200.0 ");
+    let negative = J519.replace("axial_n_m = 39700.0 ", "axial_n_m = -39700.0 ");
     let e = error(&negative);
     assert!(
         e.contains("structure.axial_n_m (line") && e.contains("must be positive"),
@@ -118,7 +118,7 @@ fn a_negative_stiffness_nan_and_other_bad_values_are_each_named_with_their_line(
     );
     let line = J519
         .lines()
-        .position(|l| l.starts_with("axial_n_m = 31200.0"))
+        .position(|l| l.starts_with("axial_n_m = 39700.0"))
         .map(|n| n + 1);
     assert!(e.contains(&format!("line {}", line.unwrap_or(0))), "{e}");
     let mount = J519.replace(
@@ -132,12 +132,12 @@ fn a_negative_stiffness_nan_and_other_bad_values_are_each_named_with_their_line(
     );
     // A rigid arm is `inf`; a NaN stiffness, a NaN damping ratio or a negative link mass
     // is not an arm.
-    let rigid = J519.replace("tilt_nm_rad = 377.52 ", "tilt_nm_rad = inf ");
+    let rigid = J519.replace("tilt_nm_rad = 480.37 ", "tilt_nm_rad = inf ");
     assert!(VirtualCell::parse(&rigid, "cell.toml").is_ok());
     let arm = J519
-        .replace("tilt_nm_rad = 377.52 ", "tilt_nm_rad = nan ")
+        .replace("tilt_nm_rad = 480.37 ", "tilt_nm_rad = nan ")
         .replace("damping_ratio = 0.0262 ", "damping_ratio = nan ")
-        .replace("link_mass_kg = 0.0576", "link_mass_kg = -0.0576");
+        .replace("link_mass_kg = 0.0733", "link_mass_kg = -0.0733");
     let e = error(&arm);
     for key in [
         "structure.tilt_nm_rad",

@@ -8,7 +8,8 @@
 //!    checked against the force and torque limits;
 //! 3. the shared admittance law (GMR + feed law, `ω_z = 0`, speed and acceleration
 //!    limits) gives the tip twist;
-//! 4. a jerk limit shapes the twist (Stream Motion faults on joint jerk);
+//! 4. a jerk limit shapes the twist (Stream Motion faults on joint jerk; a torque-level
+//!    loop sets it infinite);
 //! 5. the twist is integrated into the commanded tip pose, and the flange pose that
 //!    puts the tip there is checked against the workspace box;
 //! 6. progress along the insertion axis, of the tip where the robot reports its flange
@@ -36,7 +37,9 @@ pub struct InsertionSettings {
     pub feed: FeedLaw,
     /// Speed and acceleration limits of the tip twist.
     pub limits: TwistLimits,
-    /// Jerk limits of the tip twist: linear (m/s³) and angular (rad/s³).
+    /// Jerk limits of the tip twist: linear (m/s³) and angular (rad/s³); `∞` shapes
+    /// nothing beyond the law's acceleration limits (a torque-level loop, which has no
+    /// interface to fault on jerk).
     pub jerk: (f64, f64),
     /// Robot cycle, s.
     pub cycle: f64,
@@ -249,9 +252,10 @@ impl Insertion {
         flange: &Isometry3<f64>,
     ) -> Result<Self, SetupError> {
         let s = &settings;
+        if [s.jerk.0, s.jerk.1].iter().any(|j| j.is_nan() || *j <= 0.0) {
+            return Err(SetupError::Setting("jerk"));
+        }
         for (name, x) in [
-            ("jerk", s.jerk.0),
-            ("jerk", s.jerk.1),
             ("cycle", s.cycle),
             ("depth", s.depth),
             ("jam_time", s.jam_time),

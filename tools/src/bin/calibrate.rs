@@ -146,6 +146,23 @@ fn main() -> ExitCode {
             );
         }
         row("[P] | –".into(), &PAPER, "1/1".into(), "0".into());
+        println!(
+            "\nwhere [P]'s trial falls among each point's inserted trials (share at or below its figure):"
+        );
+        println!("| k (N/m) | ζ | peak F | peak M | residual F | residual M | total |");
+        println!("|---|---|---|---|---|---|---|");
+        for p in &points {
+            println!(
+                "| {:.3e} | {:.4} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} |",
+                p.stiffness,
+                p.damping_ratio,
+                p.share_below(|f| f.peak_force),
+                p.share_below(|f| f.peak_torque),
+                p.share_below(|f| f.residual_force),
+                p.share_below(|f| f.residual_torque),
+                p.share_below(|f| f.total)
+            );
+        }
         if let Some(best) = points
             .iter()
             .filter(|p| p.inserted > 0)

@@ -168,7 +168,18 @@ pub struct ArmLink {
     pending: Option<Isometry3<f64>>,
     seq: u32,
     commands: u64,
+    /// An extra tip angular velocity each cycle (analysis only: [`TipTwist`]).
+    tip_twist: Option<TipTwist>,
+    /// The rigid motion the extra twists have added so far, applied to every setpoint
+    /// (hole frame): the arm's reference is `offset · setpoint`.
+    offset: Isometry3<f64>,
 }
+
+/// An extra angular velocity of the peg's tip (rad/s, hole frame), computed each cycle
+/// from the physics' state and added to the controller's commanded tip twist (the tip's
+/// linear velocity unchanged): a test and analysis facility (e.g. an oracle that rights
+/// the peg from its true tilt, `crate::tilt`), never part of a controller.
+pub type TipTwist = Box<dyn FnMut(&Cell) -> [f64; 3]>;
 
 impl ArmLink {
     /// The arm of `hook`'s physics (which must have a velocity-PI drive), cycles of
@@ -184,7 +195,17 @@ impl ArmLink {
             pending: None,
             seq: 0,
             commands: 0,
+            tip_twist: None,
+            offset: Isometry3::identity(),
         }
+    }
+
+    /// The same link with `twist` added to every cycle's commanded tip twist: each
+    /// setpoint is turned by `twist`'s angular velocity over the cycle about the
+    /// commanded tip, on top of what the extra twists have turned it by so far.
+    pub fn with_tip_twist(mut self, twist: TipTwist) -> Self {
+        self.tip_twist = Some(twist);
+        self
     }
 
     /// Setpoints commanded so far.
@@ -231,14 +252,31 @@ impl Motion for ArmLink {
         };
         self.reference = mount;
         self.pending = None;
+        // In the controller's frame: its setpoints are turned by `offset` on the way out.
         Ok(Reported {
-            flange: self.layout.flange(&mount),
+            flange: self.layout.flange(&(self.offset.inverse() * mount)),
             seq: self.seq,
         })
     }
 
     fn send(&mut self, flange: &Isometry3<f64>) -> Result<(), StopReason> {
-        self.reference_towards(self.layout.mount(flange));
+        let mut target = self.offset * self.layout.mount(flange);
+        if let Some(twist) = self.tip_twist.as_mut() {
+            let (w, length) = {
+                let cell = self.cell.lock().unwrap_or_else(|e| e.into_inner());
+                (twist(&cell), cell.config().geometry.peg_length)
+            };
+            // A zero twist leaves the setpoint untouched, bit for bit (a probe only).
+            if w != [0.0; 3] {
+                let tip = target * nalgebra::Point3::new(0.0, 0.0, -length);
+                let turn = UnitQuaternion::from_scaled_axis(Vector3::from(w) * self.cycle);
+                let about_tip =
+                    Translation3::from(tip.coords) * turn * Translation3::from(-tip.coords);
+                self.offset = about_tip * self.offset;
+                target = about_tip * target;
+            }
+        }
+        self.reference_towards(target);
         self.commands += 1;
         Ok(())
     }

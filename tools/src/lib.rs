@@ -12,5 +12,6 @@ pub mod mini45;
 pub mod physics;
 pub mod robot;
 pub mod teach;
+pub mod tilt;
 pub mod trials;
 pub mod virtual_fanuc;

@@ -20,7 +20,7 @@ use rand::{Rng, SeedableRng};
 use shared::ati::{Session, SessionError};
 use shared::gmr::CellGmr;
 
-use crate::cell::{ArmLink, Layout, PhysicsHook, SharedLoad};
+use crate::cell::{ArmLink, Layout, PhysicsHook, SharedLoad, TipTwist};
 use crate::mini45::{LoopbackBus, Mini45Config, NoBusError, SimClock, VirtualMini45};
 use crate::physics::sim::CellConfig;
 use crate::robot::{ProfileError, RobotProfile};
@@ -188,6 +188,10 @@ pub struct Injection {
     pub link_lost_at: Option<u64>,
     /// Called once both ends are bound, with the client's and the robot's addresses.
     pub on_bind: Option<Box<dyn FnOnce(SocketAddr, SocketAddr)>>,
+    /// An extra tip angular velocity added to the controller's each cycle (analysis
+    /// only, e.g. `crate::tilt`'s oracle; on the `paper` profile's arm link, ignored on
+    /// `j519`).
+    pub tip_twist: Option<TipTwist>,
 }
 
 /// The controller's sensor with the injected faults applied.
@@ -308,6 +312,9 @@ pub fn run(
     let (report, robot_commands, link, robot) = match fanuc {
         None => {
             let mut arm = ArmLink::new(&hook, cycle);
+            if let Some(twist) = injection.tip_twist.take() {
+                arm = arm.with_tip_twist(twist);
+            }
             if let Some(on_bind) = injection.on_bind.take() {
                 let none = SocketAddr::from(([127, 0, 0, 1], 0));
                 on_bind(none, none);

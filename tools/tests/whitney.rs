@@ -1,9 +1,11 @@
 //! The contact physics against Whitney's quasi-static peg-in-hole analysis and against
 //! conservation laws. Tolerances are stated with their reasons at each assertion.
+#![allow(clippy::expect_used)] // a test fails by panicking
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use tools::physics::contact::{ContactModel, Feature};
 use tools::physics::geometry::Geometry;
 use tools::physics::sim::{Cell, CellConfig, JointParams};
+use tools::tilt::{two_point_insertion, whitney};
 
 /// The peg's tip frame tilted by `theta` about y (its top leans towards +x), tip centre at (x, 0, z).
 fn tilted(theta: f64, x: f64, z: f64) -> Isometry3<f64> {
@@ -39,7 +41,7 @@ fn two_point_contact_begins_at_whitneys_depth() {
     let (big_r, r, c) = (g.hole_diameter / 2.0, g.peg_diameter / 2.0, g.hole_chamfer);
     for theta_deg in [0.25f64, 0.5, 1.0, 1.5, 2.0, 2.5] {
         let theta = theta_deg.to_radians();
-        let expected = (2.0 * big_r - r * (theta.cos() + 1.0 / theta.cos())) / theta.tan();
+        let expected = two_point_insertion(&g, theta).expect("the peg fits at this tilt");
         let x_tip = -big_r + r * theta.cos(); // trailing corner exactly on the left wall
         let (mut lo, mut hi) = (0.0, 0.05);
         assert!(!has_contact(
@@ -293,7 +295,7 @@ fn push_in_two_point_contact(f_x: f64, m: f64, friction: f64) -> f64 {
     let g = config.geometry;
     let (big_r, r, c) = (g.hole_diameter / 2.0, g.peg_diameter / 2.0, g.hole_chamfer);
     let theta = 0.5f64.to_radians();
-    let l = (2.0 * big_r - r * (theta.cos() + 1.0 / theta.cos())) / theta.tan();
+    let l = two_point_insertion(&g, theta).expect("the peg fits at 0.5°");
     // Both contacts just made (0.3 µm deep).
     let pose = tilted(
         theta,
@@ -325,10 +327,10 @@ fn pushes_inside_the_jamming_parallelogram_slide_and_outside_jam() {
     // and 3× and beyond |f_x| = 1/μ jam (they advance under 2 µm: contact compliance).
     let mu = 0.3;
     let g = sharp_peg();
-    let (big_r, r) = (g.hole_diameter / 2.0, g.peg_diameter / 2.0);
     let theta = 0.5f64.to_radians();
-    let l = (2.0 * big_r - r * (theta.cos() + 1.0 / theta.cos())) / theta.tan();
-    let lambda = l / (2.0 * r * mu);
+    let lambda = whitney(&g, mu, theta)
+        .lambda
+        .expect("two-point contact at 0.5°");
     let centre = |f_x: f64| -(lambda + 1.0) * mu * f_x;
     // One exception, measured and kept visible: at f_x = +2, on the upper side, the
     // boundary lies about 0.8λ inside Whitney's (+0.25λ and +0.5λ do not slide), so

@@ -251,9 +251,81 @@ impl LoopSettings {
     }
 }
 
+/// The delay check's cap, lateral and tilt, as each part of the loop is added
+/// ([`LoopSettings::cap_breakdown`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct CapBreakdown {
+    /// The cycle and the transport delay alone (an ideal servo, no shaping).
+    pub transport: crate::learn::structure::AdmittanceCap,
+    /// With the position servo's bandwidth or the arm under its velocity PI.
+    pub servo: crate::learn::structure::AdmittanceCap,
+    /// With the command shaping's lag too: the loop as it is.
+    pub shaping: crate::learn::structure::AdmittanceCap,
+}
+
+impl LoopSettings {
+    /// The cap with the loop's parts added one at a time: what each costs.
+    pub fn cap_breakdown(&self) -> Result<CapBreakdown, DelayError> {
+        let cap = |s: &Self| {
+            let (loops, margin) = s.loops()?;
+            crate::delay_check::derived_cap(&loops, margin)
+        };
+        let bare = Self {
+            linear_shaping_lag_ms: 0.0,
+            tilt_shaping_lag_ms: 0.0,
+            ..*self
+        };
+        Ok(CapBreakdown {
+            transport: cap(&Self {
+                servo_bandwidth_hz: None,
+                arm: None,
+                ..bare
+            })?,
+            servo: cap(&bare)?,
+            shaping: cap(self)?,
+        })
+    }
+}
+
+impl std::fmt::Display for CapBreakdown {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let line = |f: &mut std::fmt::Formatter<'_>,
+                    what: &str,
+                    c: &crate::learn::structure::AdmittanceCap| {
+            writeln!(
+                f,
+                "  {what:<34} lateral {:>8.4} mm/s/N, tilt {:>8.3} °/s/N·m",
+                c.linear * 1e3,
+                c.angular.to_degrees()
+            )
+        };
+        line(f, "transport delay alone:", &self.transport)?;
+        line(f, "+ the servo or the arm's dynamics:", &self.servo)?;
+        line(f, "+ the command shaping (as it is):", &self.shaping)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_breakdown_ends_at_the_loops_own_cap_and_shaping_only_lowers_it() {
+        for s in [
+            LoopSettings::j519(8.0).unwrap(),
+            LoopSettings::paper().unwrap(),
+        ] {
+            let b = s.cap_breakdown().unwrap();
+            let (loops, margin) = s.loops().unwrap();
+            let cap = crate::delay_check::derived_cap(&loops, margin).unwrap();
+            assert_eq!(b.shaping, cap);
+            // A lag on top of the same loop never raises the cap.
+            assert!(b.shaping.linear <= b.servo.linear && b.shaping.angular <= b.servo.angular);
+        }
+        // On Stream Motion the servo's 25 Hz and the jerk limiter each cost the cap.
+        let j519 = LoopSettings::j519(8.0).unwrap().cap_breakdown().unwrap();
+        assert!(j519.servo.linear < j519.transport.linear);
+    }
 
     #[test]
     fn presets_give_valid_loops_and_the_4_ms_cycle_allows_more_than_8_ms() {

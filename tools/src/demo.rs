@@ -515,18 +515,22 @@ fn markdown(rows: &[Row], options: &DemoOptions, derived_feed: &FeedLaw) -> Stri
     let mut md = header(options, derived_feed);
     let _ = writeln!(
         md,
-        "| cond. | misalignment ({}) | in capture % | controller | success % | ctl. % | avg cycle s | avg contact F N | avg contact M N·m | peak F N | failures |",
+        "| cond. | misalignment ({}) | in capture % | controller | success % | 95 % interval | ctl. % | avg cycle s | avg contact F N | avg contact M N·m | peak F N | failures |",
         cell.draw.name()
     );
-    let _ = writeln!(md, "|---|---|---:|---|---:|---:|---:|---:|---:|---:|---|");
+    let _ = writeln!(
+        md,
+        "|---|---|---:|---|---:|---:|---:|---:|---:|---:|---:|---|"
+    );
     let dash = |ok: bool, x: String| if ok { x } else { "–".into() };
     for r in rows {
         let (c, s) = (&r.condition, &r.summary);
         let ok = s.successes > 0;
         let expected = cell.draw.share_within(c.offset_mm * 1e-3, capture);
+        let (lo, hi) = s.success_interval();
         let _ = writeln!(
             md,
-            "| {} | {} | {:.0} ({:.0}) | {} | {:.0} | {:.0} | {} | {} | {} | {:.1} | {} |",
+            "| {} | {} | {:.0} ({:.0}) | {} | {:.0} | {lo:.0}–{hi:.0} | {:.0} | {} | {} | {} | {:.1} | {} |",
             c.name,
             bounds(c, cell.draw),
             s.capture_rate(),
@@ -547,9 +551,14 @@ fn markdown(rows: &[Row], options: &DemoOptions, derived_feed: &FeedLaw) -> Stri
         };
         let _ = writeln!(
             md,
-            "| {} | {} | – | **the paper** | {rate:.0} | – | {cycle:.1} | {f:.2} | {m:.3} | – | – |",
+            "| {} | {} | – | **the paper** | {rate:.0} | {} | – | {cycle:.1} | {f:.2} | {m:.3} | – | – |",
             c.name,
-            bounds(c, trials::MisalignmentDraw::PerAxis)
+            bounds(c, trials::MisalignmentDraw::PerAxis),
+            {
+                // [P]'s 25 trials a row.
+                let (lo, hi) = trials::wilson_interval((rate / 4.0).round() as usize, 25);
+                format!("{:.0}–{:.0}", 100.0 * lo, 100.0 * hi)
+            }
         );
     }
     if let Some(worst) = rows
@@ -628,7 +637,8 @@ fn json(rows: &[Row], sweeps: &[SweepPoint], options: &DemoOptions) -> serde_jso
             serde_json::json!({
                 "condition": c.name, "offset_mm": c.offset_mm, "tilt_deg": c.tilt_deg,
                 "controller": r.controller, "trials": s.trials, "successes": s.successes,
-                "success_rate": s.success_rate(), "cycle_time_s": s.cycle_time,
+                "success_rate": s.success_rate(), "success_interval_pct": s.success_interval(),
+                "cycle_time_s": s.cycle_time,
                 "contact_force_n": s.contact_force, "contact_torque_nm": s.contact_torque,
                 "peak_force_n": s.peak_force, "failures": s.failures,
                 "controller_successes": s.controller_successes,
@@ -821,6 +831,10 @@ fn teach_models(options: &DemoOptions) -> Result<Models, Error> {
         }
     );
     println!(
+        "what each part of the loop costs the cap:\n{}",
+        loop_settings.cap_breakdown()?
+    );
+    println!(
         "feed from the delay check's feed row: {:.3} mm/s stopping at {} N ({:.4} mm/s/N; the paper's {} mm/s is {:.4} mm/s/N)",
         derived_feed.feed_speed * 1e3,
         derived_feed.stop_force,
@@ -913,9 +927,19 @@ fn held_to_the_check(
                 *cap *= 0.98 * margin / g;
             }
         };
+        // A component's own failing block: its cap lowered from the block's own size
+        // (a skew block can fail well under the cap, which lowering the cap alone would
+        // then not reach). The cap holds a block's Frobenius norm: from the verdict,
+        // √(λ_max² + λ_min² + 2 skew²) of its symmetric and skew parts.
+        let lower_block = |cap: &mut f64, b: &host::delay_check::BlockVerdict| {
+            if b.loop_margin < g {
+                let size = (b.sym_max.powi(2) + b.sym_min.powi(2) + 2.0 * b.skew.powi(2)).sqrt();
+                *cap = cap.min(size) * 0.98 * b.loop_margin / g;
+            }
+        };
         for (cap, c) in caps.iter_mut().zip(&report.components) {
-            lower(&mut cap.linear, c.lateral.loop_margin);
-            lower(&mut cap.angular, c.tilt.loop_margin);
+            lower_block(&mut cap.linear, &c.lateral);
+            lower_block(&mut cap.angular, &c.tilt);
         }
         let overall =
             |convex: f64, jacobian: Option<f64>| convex.min(jacobian.unwrap_or(f64::INFINITY));

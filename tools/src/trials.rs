@@ -442,6 +442,20 @@ impl CellTrial {
     }
 }
 
+/// The Wilson score interval at 95 % (z = 1.96) of `successes` in `trials`, as
+/// fractions: `(p + z²/2n ± z √(p(1−p)/n + z²/4n²)) / (1 + z²/n)`. Unlike the normal
+/// approximation it stays inside [0, 1] and is not empty at 0 or n successes.
+pub fn wilson_interval(successes: usize, trials: usize) -> (f64, f64) {
+    if trials == 0 {
+        return (0.0, 1.0);
+    }
+    let (n, z) = (trials as f64, 1.96);
+    let p = successes as f64 / n;
+    let centre = (p + z * z / (2.0 * n)) / (1.0 + z * z / n);
+    let half = z * (p * (1.0 - p) / n + z * z / (4.0 * n * n)).sqrt() / (1.0 + z * z / n);
+    ((centre - half).max(0.0), (centre + half).min(1.0))
+}
+
 /// One row of a Table I-style report: how a controller did over a set of trials.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct Summary {
@@ -526,6 +540,12 @@ impl Summary {
         100.0 * self.successes as f64 / self.trials.max(1) as f64
     }
 
+    /// The success rate's 95 % interval, % ([`wilson_interval`]).
+    pub fn success_interval(&self) -> (f64, f64) {
+        let (lo, hi) = wilson_interval(self.successes, self.trials);
+        (100.0 * lo, 100.0 * hi)
+    }
+
     /// The failures as one short phrase ("3 jam, 1 abort (force)").
     pub fn failure_text(&self) -> String {
         if self.failures.is_empty() {
@@ -586,3 +606,25 @@ pub const CONDITIONS: [Condition; 5] = [
         paper: None,
     },
 ];
+
+#[cfg(test)]
+mod interval_tests {
+    use super::wilson_interval;
+
+    #[test]
+    fn the_wilson_interval_matches_hand_computed_values() {
+        // 12 of 25: centre (0.48 + 1.96²/50)/(1 + 1.96²/25) = 0.48266, half-width
+        // 1.96 √(0.48·0.52/25 + 1.96²/2500)/(1.15366) = 0.18236.
+        let (lo, hi) = wilson_interval(12, 25);
+        assert!(
+            (lo - 0.30030).abs() < 1e-4 && (hi - 0.66502).abs() < 1e-4,
+            "{lo} {hi}"
+        );
+        // 0 and n: one-sided, z²/(n + z²) = 3.8416/28.8416 = 0.13320 wide.
+        let (lo, hi) = wilson_interval(0, 25);
+        assert!(lo == 0.0 && (hi - 0.13320).abs() < 1e-4, "{hi}");
+        let (lo, hi) = wilson_interval(25, 25);
+        assert!((lo - 0.86680).abs() < 1e-4 && hi == 1.0, "{lo}");
+        assert_eq!(wilson_interval(0, 0), (0.0, 1.0));
+    }
+}

@@ -26,7 +26,13 @@
 //! velocity each cycle, `τ` the peg's true tilt vector relative to the hole's axis
 //! (rotation vector taking the hole's axis to the peg's), through
 //! [`crate::trials::Injection::tip_twist`] on the arm link: a test and analysis
-//! facility, nothing in `host` changes.
+//! facility, nothing in `host` changes. Acting from the trial's start
+//! ([`Oracle::FromStart`]) it also rights the peg in free air before contact, a loose
+//! bound; [`Oracle::AfterContact`] ([`oracle_after_contact`]) switches on only at the
+//! first cycle at which the physics reports a contact ([`in_contact`]) and stays on
+//! ([`ContactLatch`]), a tighter one. The twist is evaluated once per control cycle, on
+//! the state of the cycle's last substep, so the latch sees a contact at the first
+//! cycle boundary that has one (a touch made and lost within one cycle goes unseen).
 
 use std::cell::RefCell;
 use std::rc::Rc;
@@ -135,6 +141,72 @@ pub fn tilt_vector(cell: &Cell) -> Vector3<f64> {
     cross * (sin.atan2(axis.z) / sin)
 }
 
+/// Whether and when the oracle acts in a run ([`probe`], [`run`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Oracle {
+    /// Never: the normal run, probed only.
+    Off,
+    /// `ω = −g·τ` at gain `g` (rad/s per rad) from the trial's start, through the free
+    /// approach too: a loose upper bound.
+    FromStart(f64),
+    /// `ω = −g·τ` at gain `g` from the first cycle at which the physics reports a
+    /// contact ([`in_contact`]) on, latched ([`ContactLatch`]): a tighter bound.
+    AfterContact(f64),
+}
+
+impl Oracle {
+    /// Its gain, rad/s per rad (0 when off).
+    pub fn gain(self) -> f64 {
+        match self {
+            Oracle::Off => 0.0,
+            Oracle::FromStart(g) | Oracle::AfterContact(g) => g,
+        }
+    }
+}
+
+/// Whether the physics reports any contact between peg and hole (the last substep's
+/// contact list is non-empty).
+pub fn in_contact(cell: &Cell) -> bool {
+    !cell.contacts().is_empty()
+}
+
+/// A latch: off until the first contact it is told of, on from then on.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct ContactLatch {
+    on: bool,
+}
+
+impl ContactLatch {
+    /// Takes this cycle's `contact` and returns whether the latch is on (it is from
+    /// the first cycle with a contact on, whatever follows).
+    pub fn update(&mut self, contact: bool) -> bool {
+        self.on |= contact;
+        self.on
+    }
+
+    /// Whether it has latched.
+    pub fn is_on(&self) -> bool {
+        self.on
+    }
+}
+
+/// `twist`, switched on by `contact` and latched ([`ContactLatch`]): zero (and
+/// `twist` not called) until the first state at which `contact` holds, `twist` from
+/// that state on.
+pub fn latched<S: ?Sized>(
+    mut contact: impl FnMut(&S) -> bool,
+    mut twist: impl FnMut(&S) -> [f64; 3],
+) -> impl FnMut(&S) -> [f64; 3] {
+    let mut latch = ContactLatch::default();
+    move |state: &S| {
+        if latch.update(contact(state)) {
+            twist(state)
+        } else {
+            [0.0; 3]
+        }
+    }
+}
+
 /// What [`probe`] saw of the peg over a run.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct Probe {
@@ -149,17 +221,27 @@ pub struct Probe {
     pub final_contacts: Vec<(Feature, f64, Vector3<f64>)>,
     /// The peg's lean at the end: where its top points, hole frame x–y (unit, or zero).
     pub final_lean: Vector3<f64>,
+    /// The first cycle at which the physics reported a contact ([`in_contact`]): the
+    /// simulated time (s) and the peg's true tilt then (rad). An
+    /// [`Oracle::AfterContact`] switches on there.
+    pub first_contact: Option<(f64, f64)>,
 }
 
-/// A twist that adds nothing and records the peg's true tilt each cycle into the
-/// returned [`Probe`], with `righting` (`ω = −g·τ`, rad/s per rad) of [`oracle`] or 0.
-pub fn probe(righting: f64) -> (TipTwist, Rc<RefCell<Probe>>) {
+/// A twist that records the peg's true tilt each cycle into the returned [`Probe`] and
+/// adds `oracle`'s righting twist (`ω = −g·τ`) when it acts (nothing, bit for bit, when
+/// it does not: [`Oracle::Off`], or [`Oracle::AfterContact`] before contact).
+pub fn probe(oracle: Oracle) -> (TipTwist, Rc<RefCell<Probe>>) {
     let seen = Rc::new(RefCell::new(Probe::default()));
     let out = seen.clone();
+    let mut latch = ContactLatch::default();
     let twist: TipTwist = Box::new(move |cell: &Cell| {
         let tau = tilt_vector(cell);
         let mut p = seen.borrow_mut();
         let tilt = tau.norm();
+        let touched = latch.update(in_contact(cell));
+        if touched && p.first_contact.is_none() {
+            p.first_contact = Some((cell.time(), tilt));
+        }
         p.max_tilt = p.max_tilt.max(tilt);
         p.final_tilt = tilt;
         let g = &cell.config().geometry;
@@ -177,7 +259,15 @@ pub fn probe(righting: f64) -> (TipTwist, Rc<RefCell<Probe>>) {
         p.final_lean = Vector3::new(axis.x, axis.y, 0.0)
             .try_normalize(1e-12)
             .unwrap_or_else(Vector3::zeros);
-        let w = -righting * tau;
+        let acts = match oracle {
+            Oracle::Off => false,
+            Oracle::FromStart(_) => true,
+            Oracle::AfterContact(_) => touched,
+        };
+        if !acts {
+            return [0.0; 3];
+        }
+        let w = -oracle.gain() * tau;
         [w.x, w.y, w.z]
     });
     (twist, out)
@@ -185,10 +275,20 @@ pub fn probe(righting: f64) -> (TipTwist, Rc<RefCell<Probe>>) {
 
 /// The oracle: `ω = −righting·τ` from the peg's true tilt vector `τ` ([`tilt_vector`]).
 pub fn oracle(righting: f64) -> TipTwist {
-    Box::new(move |cell: &Cell| {
+    Box::new(righting_twist(righting))
+}
+
+/// The oracle switched on at the first contact and latched ([`latched`],
+/// [`in_contact`]): nothing before, `ω = −righting·τ` from then on.
+pub fn oracle_after_contact(righting: f64) -> TipTwist {
+    Box::new(latched(in_contact, righting_twist(righting)))
+}
+
+fn righting_twist(righting: f64) -> impl FnMut(&Cell) -> [f64; 3] {
+    move |cell: &Cell| {
         let w = -righting * tilt_vector(cell);
         [w.x, w.y, w.z]
-    })
+    }
 }
 
 /// The oracle's gain chosen for the `paper` profile's arm, rad/s per rad: the arm's
@@ -240,7 +340,7 @@ pub fn righting_response(
     let mut hook = PhysicsHook::new(physics, layout, &home, cycle);
     hook.settle(0.2);
     let physics_cell = hook.cell();
-    let (twist, _) = probe(righting);
+    let (twist, _) = probe(Oracle::FromStart(righting));
     let mut arm = ArmLink::new(&hook, cycle).with_tip_twist(twist);
     let held = arm.start().ok()?.flange;
     let steps = (duration / cycle).round() as usize;
@@ -270,16 +370,16 @@ pub struct TiltRun {
 }
 
 /// Runs `gmr` from `start` on `cell` at the paper's task settings (the calibration's,
-/// `tools::calibration::trial`), with the oracle at `righting` (0: the normal run,
-/// probed only), judged inserted at `depth` m.
+/// `tools::calibration::trial`), with `oracle` ([`Oracle::Off`]: the normal run, probed
+/// only), judged inserted at `depth` m.
 pub fn run(
     gmr: &shared::gmr::CellGmr,
     cell: &VirtualCell,
     start: &Misalignment,
-    righting: f64,
+    oracle: Oracle,
     depth: f64,
 ) -> Result<TiltRun, trials::CellError> {
-    let (twist, seen) = probe(righting);
+    let (twist, seen) = probe(oracle);
     let injection = trials::Injection {
         tip_twist: Some(twist),
         ..trials::Injection::default()
@@ -449,6 +549,33 @@ mod tests {
             whitney_ratios(Vector3::zeros(), Vector3::zeros(), Vector3::x(), 0.01),
             None
         );
+    }
+
+    #[test]
+    fn the_after_contact_twist_is_zero_before_contact_and_latches() {
+        // States: (in contact, tilt); the twist is −5·tilt about y once latched.
+        let calls = std::cell::Cell::new(0);
+        let mut twist = latched(
+            |s: &(bool, f64)| s.0,
+            |s: &(bool, f64)| {
+                calls.set(calls.get() + 1);
+                [0.0, -5.0 * s.1, 0.0]
+            },
+        );
+        assert_eq!(twist(&(false, 0.02)), [0.0; 3]);
+        assert_eq!(twist(&(false, 0.01)), [0.0; 3]);
+        assert_eq!(calls.get(), 0, "not asked before contact");
+        assert_eq!(twist(&(true, 0.01)), [0.0, -0.05, 0.0]);
+        // Contact lost: it stays on.
+        assert_eq!(twist(&(false, 0.004)), [0.0, -0.02, 0.0]);
+        assert_eq!(calls.get(), 2);
+        let mut latch = ContactLatch::default();
+        let seen: Vec<bool> = [false, true, false, false]
+            .into_iter()
+            .map(|c| latch.update(c))
+            .collect();
+        assert_eq!(seen, [false, true, true, true]);
+        assert!(latch.is_on());
     }
 
     #[test]

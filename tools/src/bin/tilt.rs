@@ -1,14 +1,16 @@
 //! `tilt`: what limits tilt at the bore's entrance (issue 22). For each start of a
 //! Table I condition, Whitney's prediction for its tilt, the constant diagonal damper at
-//! the delay check's cap run normally, and the same run with an oracle told the peg's
-//! true tilt by the physics that rights it (`tools::tilt`). A Markdown table on stdout.
+//! the delay check's cap run normally, the same run with an oracle told the peg's true
+//! tilt by the physics that rights it from the trial's start (a loose bound), and with
+//! the oracle switched on only once the peg is in contact, latched (a tighter bound:
+//! `tools::tilt::Oracle`). A Markdown table on stdout.
 use std::process::ExitCode;
 
 use clap::Parser;
 use tools::calibration::Controller;
 use tools::cell_file::VirtualCell;
 use tools::demo::{DEPTH_TOLERANCE, INSERTION_DEPTH};
-use tools::tilt::{self, TiltRun};
+use tools::tilt::{self, Oracle, TiltRun};
 use tools::trials::{self, CONDITIONS, MisalignmentDraw};
 
 #[derive(Parser)]
@@ -137,16 +139,23 @@ fn main() -> ExitCode {
                 at(1.0),
             );
         }
-        let runs = host::parallel::parallel_map(starts.len() * 2, a.jobs, |i| {
-            let righting = if i % 2 == 0 { 0.0 } else { gain };
-            tilt::run(&gmr, &cell, &starts[i / 2], righting, depth).map_err(|e| e.to_string())
+        // Three runs a start: normal, the oracle from the start, the oracle after contact.
+        let oracles = [
+            Oracle::Off,
+            Oracle::FromStart(gain),
+            Oracle::AfterContact(gain),
+        ];
+        let runs = host::parallel::parallel_map(starts.len() * oracles.len(), a.jobs, |i| {
+            let (start, oracle) = (&starts[i / oracles.len()], oracles[i % oracles.len()]);
+            tilt::run(&gmr, &cell, start, oracle, depth).map_err(|e| e.to_string())
         })?;
         let runs: Vec<TiltRun> = runs.into_iter().collect::<Result<_, _>>()?;
         let c = geometry.clearance() / geometry.hole_diameter;
         println!(
             "Cell `{}`, condition {} (±{} mm, ±{}° per axis), seed {}, {} starts; controller: the constant diagonal damper at the delay check's cap, the paper's feed. \
              Whitney: c = (D − d)/D = {:.3e}, μ = {mu}, wedging possible above c/μ = {:.3}° (l < μD = {:.2} mm); depths are the tip centre's below the top face (bore's entrance at {:.2} mm). \
-             ✓ = inserted to {:.1} mm. Tilt at entrance / end: the peg's true tilt when its tip passed the entrance and at the end of the normal run; end (f_x, m): Whitney's ratios of the normal run's last tip load, in/out of the parallelogram at λ = (depth − entrance)/(2rμ).\n",
+             ✓ = inserted to {:.1} mm. Tilt at entrance / end: the peg's true tilt when its tip passed the entrance and at the end of the normal run; end (f_x, m): Whitney's ratios of the normal run's last tip load, in/out of the parallelogram at λ = (depth − entrance)/(2rμ). \
+             Oracle: from the trial's start; oracle after contact: off until the first cycle at which the physics reports a contact, on from then on; first contact: when (s) and at what true tilt (°) that was in the after-contact run (the same as the normal run's up to then).\n",
             a.cell,
             condition.name,
             condition.offset_mm,
@@ -160,18 +169,20 @@ fn main() -> ExitCode {
             depth * 1e3,
         );
         println!(
-            "| # | offset (mm) | tilt (°) | Whitney 2-pt depth (mm) | Whitney | normal | depth (mm) | tilt at entrance / end (°) | end contacts | end (f_x, m) | oracle | depth (mm) |"
+            "| # | offset (mm) | tilt (°) | Whitney 2-pt depth (mm) | Whitney | normal | depth (mm) | tilt at entrance / end (°) | end contacts | end (f_x, m) | oracle | depth (mm) | first contact (s, °) | oracle after contact | depth (mm) |"
         );
-        println!("|---|---|---|---|---|---|---|---|---|---|---|---|");
-        let (mut normal_ok, mut oracle_ok, mut wedge) = (0, 0, 0);
+        println!("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|");
+        let (mut normal_ok, mut oracle_ok, mut after_ok, mut wedge) = (0, 0, 0, 0);
         let entrance = geometry.hole_chamfer + geometry.peg_chamfer;
         let r = geometry.peg_diameter / 2.0;
         for (k, s) in starts.iter().enumerate() {
-            let (normal, with_oracle) = (&runs[2 * k], &runs[2 * k + 1]);
+            let (normal, with_oracle, after_contact) =
+                (&runs[3 * k], &runs[3 * k + 1], &runs[3 * k + 2]);
             let theta = s.tilt_angle();
             let w = tilt::whitney(&geometry, mu, theta);
             normal_ok += usize::from(normal.inserted);
             oracle_ok += usize::from(with_oracle.inserted);
+            after_ok += usize::from(after_contact.inserted);
             wedge += usize::from(w.wedge_possible);
             let verdict = match (w.two_point_depth, w.wedge_possible) {
                 (None, _) => "no 2-pt",
@@ -196,7 +207,7 @@ fn main() -> ExitCode {
                 _ => String::new(),
             };
             println!(
-                "| {k} | {:.3}, {:.3} ({:.3}) | {:.3} | {} | {verdict} | {} | {} / {:.3} | {} | {ratios} | {} |",
+                "| {k} | {:.3}, {:.3} ({:.3}) | {:.3} | {} | {verdict} | {} | {} / {:.3} | {} | {ratios} | {} | {} | {} |",
                 s.offset[0] * 1e3,
                 s.offset[1] * 1e3,
                 s.radial() * 1e3,
@@ -210,10 +221,18 @@ fn main() -> ExitCode {
                 normal.probe.final_tilt.to_degrees(),
                 contacts_text(normal),
                 run_text(with_oracle),
+                after_contact
+                    .probe
+                    .first_contact
+                    .map_or("–".into(), |(t, tilt)| format!(
+                        "{t:.3}, {:.3}",
+                        tilt.to_degrees()
+                    )),
+                run_text(after_contact),
             );
         }
         println!(
-            "\n{} starts: normal {normal_ok} inserted, oracle {oracle_ok} inserted; Whitney: {wedge} can wedge (tilt > c/μ).",
+            "\n{} starts: normal {normal_ok} inserted, oracle {oracle_ok} inserted, oracle after contact {after_ok} inserted; Whitney: {wedge} can wedge (tilt > c/μ).",
             starts.len()
         );
         Ok(())

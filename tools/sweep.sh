@@ -5,7 +5,8 @@
 #   tools/sweep.sh CELL KEY "V1 V2 …" OUT [pegctl-demo arguments …]
 #
 # For each value it writes OUT/KEY=V/cell.toml, a copy of CELL with the line
-# `KEY = …` set to V (the key must occur exactly once), runs
+# `KEY = …` set to V (the key must occur exactly once; `TABLE.KEY`, e.g.
+# `structure.lateral_n_m`, names it within one table), runs
 # `pegctl-demo --cell OUT/KEY=V/cell.toml --out OUT/KEY=V …`, and then writes
 # OUT/summary.md: one row per condition and controller, one column of success % per
 # value. Example (docs/figures.md):
@@ -23,9 +24,25 @@ shift 4
 here=$(cd "$(dirname "$0")/.." && pwd)
 demo=$here/target/release/pegctl-demo
 
-count=$(grep -c "^${key}[[:space:]]*=" "$cell" || true)
+# `TABLE.KEY`: the key within `[TABLE]` only; a bare KEY anywhere in the file.
+table=
+name=$key
+case $key in *.*) table=${key%%.*} name=${key#*.} ;; esac
+# Prints CELL with the value of the chosen key set to $2 (or, with no $2, only the
+# lines that set it).
+set_key() {
+    awk -v table="$table" -v name="$name" -v value="${1-}" -v show="${2-}" '
+        /^\[/ { current = substr($0, 2, index($0, "]") - 2) }
+        {
+            hit = $0 ~ ("^" name "[[:space:]]*=") && (table == "" || current == table)
+            if (show != "") { if (hit) print; next }
+            if (hit) { sub(/=[^#]*/, "= " value "   ") }
+            print
+        }' "$cell"
+}
+count=$(set_key "" show | wc -l)
 if [ "$count" != 1 ]; then
-    echo "sweep: $cell has $count lines setting \`$key\` (need exactly one)" >&2
+    echo "sweep: $cell has $count lines setting \`$key\` (need exactly one; TABLE.KEY names one table's)" >&2
     exit 2
 fi
 (cd "$here" && cargo build --release -q -p tools --bin pegctl-demo)
@@ -34,7 +51,7 @@ mkdir -p "$out"
 for v in $values; do
     dir=$out/$key=$v
     mkdir -p "$dir"
-    sed "s|^\(${key}[[:space:]]*=[[:space:]]*\)[^#]*|\1${v}   |" "$cell" >"$dir/cell.toml"
+    set_key "$v" >"$dir/cell.toml"
     echo "=== $key = $v ($dir)"
     "$demo" --cell "$dir/cell.toml" --out "$dir" "$@" >"$dir/demo.log" 2>&1 || {
         echo "sweep: pegctl-demo failed for $key = $v; see $dir/demo.log" >&2

@@ -496,18 +496,32 @@ fn pegctl_run_against_cellsim_over_vcan_and_udp_in_real_time_quiet_and_loaded() 
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).expect("temp dir");
     // The shipped j519 cell on a compliant wrist (the in-process run tests' soft mount,
-    // 2 kN/m lateral, 20 kN/m axial, 300 N·m/rad), so that three trials at the
-    // configured 5 mm/s take seconds, not minutes.
+    // 2 kN/m lateral, 20 kN/m axial, 300 N·m/rad) and no arm structure in series (its
+    // `[structure]` rigid), the cell this test was measured on.
     let mut cell = String::new();
+    let mut table = "";
     for line in include_str!("../../tools/cells/j519.toml").lines() {
+        if line.starts_with('[') {
+            table = if line.starts_with("[mount]") {
+                "mount"
+            } else if line.starts_with("[structure]") {
+                "structure"
+            } else {
+                ""
+            };
+        }
         let key = line.split('=').next().unwrap_or("").trim();
-        cell += &match key {
-            "lateral_n_m" => "lateral_n_m = 2000.0".to_string(),
-            "axial_n_m" => "axial_n_m = 20000.0".to_string(),
-            "tilt_nm_rad" | "twist_nm_rad" => format!("{key} = 300.0"),
+        cell += &match (table, key) {
+            ("mount", "lateral_n_m") => "lateral_n_m = 2000.0".to_string(),
+            ("mount", "axial_n_m") => "axial_n_m = 20000.0".to_string(),
+            ("mount", "tilt_nm_rad" | "twist_nm_rad") => format!("{key} = 300.0"),
+            ("structure", "lateral_n_m" | "axial_n_m" | "tilt_nm_rad" | "twist_nm_rad") => {
+                format!("{key} = inf")
+            }
+            ("structure", "link_mass_kg") => "link_mass_kg = 0.0".to_string(),
             // The physics must keep up with wall time on an emulated CPU: the longest
             // substep the cell file accepts.
-            "substep_us" => "substep_us = 100.0".to_string(),
+            (_, "substep_us") => "substep_us = 100.0".to_string(),
             _ => line.to_string(),
         };
         cell.push('\n');

@@ -3,8 +3,9 @@
 //! contact with peak force 5.71N and peak torque 0.085Nm. [...] The residual force error
 //! is less than 0.41N and residual torque is less than 0.006Nm. Total insertion time is
 //! 2.43s." What a trial of the virtual cell gives for the same figures
-//! ([`TrialFigures`]), and the arm's values inside their sourced ranges that come
-//! closest ([`sweep`]). Nothing here reads Table I.
+//! ([`TrialFigures`]), over a grid of the arm's values inside their sourced ranges
+//! ([`sweep`]), and where [P]'s one trial falls among the cell's
+//! ([`SweepPoint::share_below`]). Nothing here reads Table I.
 
 use shared::gmr::CellGmr;
 
@@ -96,16 +97,6 @@ impl TrialFigures {
     }
 }
 
-impl SweepPoint {
-    /// The share of the inserted trials whose figure `f` is at most [P]'s: where [P]'s
-    /// one trial falls in this cell's spread of trials (0.5: the median).
-    pub fn share_below(&self, f: fn(&TrialFigures) -> f64) -> f64 {
-        let inserted: Vec<&TrialFigures> = self.each.iter().filter(|t| t.inserted).collect();
-        let below = inserted.iter().filter(|t| f(t) <= f(&PAPER)).count();
-        below as f64 / inserted.len().max(1) as f64
-    }
-}
-
 /// The starts the calibration runs: `count` draws of Table I's condition (a) bounds
 /// (±1 mm, ±1°, per axis) from `seed`. [P] does not say where its trial started.
 pub fn starts(seed: u64, count: u64) -> Vec<trials::Misalignment> {
@@ -164,6 +155,16 @@ pub struct SweepPoint {
     /// Starts that inserted, of all.
     pub inserted: usize,
     pub trials: usize,
+}
+
+impl SweepPoint {
+    /// The share of the inserted trials whose figure `f` is at most [P]'s: where [P]'s
+    /// one trial falls in this cell's spread of trials (0.5: the median).
+    pub fn share_below(&self, f: fn(&TrialFigures) -> f64) -> f64 {
+        let inserted: Vec<&TrialFigures> = self.each.iter().filter(|t| t.inserted).collect();
+        let below = inserted.iter().filter(|t| f(t) <= f(&PAPER)).count();
+        below as f64 / inserted.len().max(1) as f64
+    }
 }
 
 fn median(mut v: Vec<f64>) -> f64 {

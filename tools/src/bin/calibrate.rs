@@ -1,6 +1,7 @@
 //! `calibrate`: the arm's stiffness and damping ratio, over their sourced ranges, against
 //! the paper's one measured trial (Figs. 12–13): each grid point's median figures over
-//! the same starts, beside the paper's, and the closest (`tools::calibration`).
+//! the same starts beside the paper's, and where the paper's trial falls among each
+//! point's trials (`tools::calibration`).
 use std::process::ExitCode;
 
 use clap::Parser;
@@ -161,21 +162,6 @@ fn main() -> ExitCode {
                 p.share_below(|f| f.residual_force),
                 p.share_below(|f| f.residual_torque),
                 p.share_below(|f| f.total)
-            );
-        }
-        if let Some(best) = points
-            .iter()
-            .filter(|p| p.inserted > 0)
-            .filter(|p| (ARM_STIFFNESS_RANGE[0]..=ARM_STIFFNESS_RANGE[1]).contains(&p.stiffness))
-            .min_by(|x, y| {
-                x.median
-                    .distance(&PAPER)
-                    .total_cmp(&y.median.distance(&PAPER))
-            })
-        {
-            println!(
-                "\nclosest inside the sourced range (medians of the inserted): k = {:.4e} N/m, ζ = {:.4}",
-                best.stiffness, best.damping_ratio
             );
         }
         Ok(())

@@ -15,9 +15,10 @@ use std::time::Duration;
 use host::controller::config::ConfigFileError;
 use serde::Deserialize;
 
+use crate::physics::arm::VelocityPi;
 use crate::physics::geometry::Geometry;
 use crate::physics::sim::{ArmStructure, CellConfig, ContactParams, JointParams, ServoParams};
-use crate::robot::{RobotProfile, VelocityPiArm};
+use crate::robot::RobotProfile;
 use crate::trials::MisalignmentDraw;
 use crate::trials::{CONDITIONS, Condition};
 
@@ -145,7 +146,7 @@ struct RobotSection {
     cycle_ms: Option<u64>,
 }
 
-/// `[arm]`: the paper profile's arm end under its velocity PI (`tools::robot::VelocityPiArm`).
+/// `[arm]`: the paper profile's arm end under its velocity PI (`tools::robot::paper_arm`).
 #[derive(Clone, Debug, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct ArmSection {
@@ -498,12 +499,12 @@ impl CellFile {
         let m = &self.mount;
         let robot = match (self.robot.profile, self.robot.cycle_ms) {
             (ProfileName::Paper, _) => match &self.arm {
-                Some(a) => RobotProfile::Paper(VelocityPiArm {
-                    cycle: a.cycle_ms / 1e3,
+                Some(a) => RobotProfile::Paper(VelocityPi {
                     mass: a.mass_kg,
                     inertia: a.inertia_kg_m2,
                     kp: (a.kp_linear_n_s_m, a.kp_angular_nm_s_rad),
                     ki: (a.ki_linear_n_m, a.ki_angular_nm_rad),
+                    period: a.cycle_ms / 1e3,
                 }),
                 None => RobotProfile::paper(),
             },

@@ -360,7 +360,7 @@ pub fn cell_loop(cell: &VirtualCell, gain_margin: f64) -> Result<LoopSettings, D
     let radius = physics.geometry.peg_diameter / 2.0;
     let tilt = series(chain.tilt, physics.contact.stiffness * radius * radius);
     let (transport, servo, arm) = match (cell.robot, cell.robot.fanuc()) {
-        (RobotProfile::Paper(arm), _) => (arm.cycle, None, Some(arm.settings())),
+        (RobotProfile::Paper(arm), _) => (arm.period, None, Some(crate::robot::arm_settings(&arm))),
         (RobotProfile::J519 { cycle }, fanuc) => {
             let depth = fanuc.map_or(1, |f| f.start_depth) as f64;
             (

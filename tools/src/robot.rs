@@ -31,7 +31,7 @@ pub enum RobotProfile {
     /// The loop the paper's Theorem 1 models: a Cartesian velocity PI at torque level
     /// (`τ_v = K_P(ẋ_c − ẋ) − K_I x`, gravity compensated) on the arm's dynamics, the
     /// admittance law's twist as its velocity reference.
-    Paper(VelocityPiArm),
+    Paper(VelocityPi),
     /// FANUC Stream Motion (J519): position streaming at this cycle (8 or 4 ms).
     J519 {
         /// The interpolation cycle.
@@ -39,71 +39,43 @@ pub enum RobotProfile {
     },
 }
 
-/// The arm under a Cartesian velocity PI at torque level.
-///
-/// Sources: [P] = Tang et al., AIM 2016. [P] gives the loop's form only (Theorem 1:
-/// "a velocity controller τ_v = K_P(ẋ_c − ẋ) − K_I x, a gravity compensator") and no
-/// number for its gains, rate or the arm's inertia.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct VelocityPiArm {
-    /// The controller's cycle, s: the PI's sampling period and the insertion
-    /// controller's. 1 ms: *assumed*; [P] names no rate for its robot loop (its only
-    /// rates are the demonstration rig's "1kHz and 960Hz"), 1 kHz is the rate a
-    /// torque-level research interface runs at (issue 15), not a sourced figure.
-    pub cycle: f64,
-    /// Effective Cartesian mass of the arm end, kg. *Assumed* 10 kg: no figure found for
-    /// the LR Mate 200iD/7L (25 kg arm, 7 kg payload); a 6-axis arm's end mass with its
-    /// reflected motor inertia is of order a few to tens of kg. The heavy end is the
-    /// pessimistic one for the first contact (the impact force grows as √M).
-    pub mass: f64,
-    /// Effective rotational inertia of the arm end (isotropic), kg·m². *Assumed* 0.05
-    /// (10 kg at a 70 mm radius of gyration); heavy, as the mass.
-    pub inertia: f64,
-    /// `K_P`, linear (N·s/m) and angular (N·m·s/rad): the paper's design rule
-    /// "we can choose K_P = K_d^T" with the stability report's K_d
-    /// (`host::report::StabilitySettings`, itself *assumed*: [P] gives no K_d).
-    pub kp: (f64, f64),
-    /// `K_I`, linear (N/m) and angular (N·m/rad): the stability report's `K_I`
-    /// (`StabilitySettings::ki`, *assumed*; Theorem 1 asks only `K_I ≻ 0`).
-    pub ki: (f64, f64),
+/// The `paper` profile's arm under its Cartesian velocity PI at torque level (the
+/// physics' own [`VelocityPi`]), running at `cycle` s: the arm the delay check assumes
+/// for the paper profile ([`ArmSettings::paper`]). Sources: [P] = Tang et al., AIM 2016.
+/// [P] gives the loop's form only (Theorem 1: "a velocity controller τ_v = K_P(ẋ_c − ẋ)
+/// − K_I x, a gravity compensator") and no number for its gains, rate or the arm's
+/// inertia:
+/// - the cycle, the PI's sampling period and the insertion controller's: 1 ms,
+///   *assumed*; [P] names no rate for its robot loop (its only rates are the
+///   demonstration rig's "1kHz and 960Hz"), 1 kHz is the rate a torque-level research
+///   interface runs at (issue 15), not a sourced figure;
+/// - the motor side's effective Cartesian mass, 10 kg: *assumed*, no figure found for
+///   the LR Mate 200iD/7L (25 kg arm, 7 kg payload); a 6-axis arm's end mass with its
+///   reflected motor inertia is of order a few to tens of kg, the heavy end pessimistic
+///   for the first contact; its rotational inertia 0.05 kg·m² (10 kg at 70 mm), as heavy;
+/// - `K_P` by [P]'s rule "we can choose K_P = K_d^T" with the stability report's K_d,
+///   and `K_I` the report's (`host::report::StabilitySettings`, *assumed*: [P] gives no
+///   K_d; Theorem 1 asks only `K_I ≻ 0`).
+pub fn paper_arm(cycle: f64) -> VelocityPi {
+    let arm = ArmSettings::paper();
+    VelocityPi {
+        mass: arm.mass_kg,
+        inertia: arm.inertia_kg_m2,
+        kp: (arm.kp_linear_n_s_per_m, arm.kp_angular_nm_s_per_rad),
+        ki: (arm.ki_linear_n_per_m, arm.ki_angular_nm_per_rad),
+        period: cycle,
+    }
 }
 
-impl VelocityPiArm {
-    /// The arm the delay check assumes for the paper profile
-    /// ([`ArmSettings::paper`]: the mass and inertia as documented on the fields, the
-    /// stability report's gains with `K_P = K_dᵀ`), running at `cycle` s.
-    pub fn paper(cycle: f64) -> Self {
-        let arm = ArmSettings::paper();
-        Self {
-            cycle,
-            mass: arm.mass_kg,
-            inertia: arm.inertia_kg_m2,
-            kp: (arm.kp_linear_n_s_per_m, arm.kp_angular_nm_s_per_rad),
-            ki: (arm.ki_linear_n_per_m, arm.ki_angular_nm_per_rad),
-        }
-    }
-
-    /// This arm as the delay check's `[delay.arm]`.
-    pub fn settings(&self) -> ArmSettings {
-        ArmSettings {
-            mass_kg: self.mass,
-            inertia_kg_m2: self.inertia,
-            kp_linear_n_s_per_m: self.kp.0,
-            kp_angular_nm_s_per_rad: self.kp.1,
-            ki_linear_n_per_m: self.ki.0,
-            ki_angular_nm_per_rad: self.ki.1,
-        }
-    }
-
-    /// The physics' drive for this arm.
-    pub fn drive(&self) -> VelocityPi {
-        VelocityPi {
-            mass: self.mass,
-            inertia: self.inertia,
-            kp: self.kp,
-            ki: self.ki,
-            period: self.cycle,
-        }
+/// `arm` as the delay check's `[delay.arm]`.
+pub fn arm_settings(arm: &VelocityPi) -> ArmSettings {
+    ArmSettings {
+        mass_kg: arm.mass,
+        inertia_kg_m2: arm.inertia,
+        kp_linear_n_s_per_m: arm.kp.0,
+        kp_angular_nm_s_per_rad: arm.kp.1,
+        ki_linear_n_per_m: arm.ki.0,
+        ki_angular_nm_per_rad: arm.ki.1,
     }
 }
 
@@ -169,7 +141,7 @@ pub enum ProfileError {
 impl RobotProfile {
     /// The `paper` profile with its default arm and gains.
     pub fn paper() -> Self {
-        Self::Paper(VelocityPiArm::paper(1e-3))
+        Self::Paper(paper_arm(1e-3))
     }
 
     /// The `j519` profile at `cycle`.
@@ -182,7 +154,7 @@ impl RobotProfile {
         match self {
             Self::Paper(arm) => format!(
                 "paper (velocity PI at torque level, {:.0} ms)",
-                arm.cycle * 1e3
+                arm.period * 1e3
             ),
             Self::J519 { cycle } => format!("j519 (Stream Motion, {} ms)", cycle.as_millis()),
         }
@@ -191,7 +163,7 @@ impl RobotProfile {
     /// Whether the profile can run.
     pub fn check(&self) -> Result<(), ProfileError> {
         match self {
-            Self::Paper(arm) if arm.drive().is_valid() => Ok(()),
+            Self::Paper(arm) if arm.is_valid() => Ok(()),
             Self::Paper(_) => Err(ProfileError::Arm),
             Self::J519 { cycle } => match cycle.as_micros() {
                 2_000 | 4_000 | 8_000 => Ok(()),
@@ -203,7 +175,7 @@ impl RobotProfile {
     /// The controller's cycle, s.
     pub fn cycle(&self) -> f64 {
         match self {
-            Self::Paper(arm) => arm.cycle,
+            Self::Paper(arm) => arm.period,
             Self::J519 { cycle } => cycle.as_secs_f64(),
         }
     }
@@ -250,7 +222,7 @@ impl RobotProfile {
     /// The physics' drive.
     pub fn drive(&self) -> Drive {
         match self {
-            Self::Paper(arm) => Drive::VelocityPi(arm.drive()),
+            Self::Paper(arm) => Drive::VelocityPi(*arm),
             Self::J519 { .. } => Drive::Servo,
         }
     }

@@ -9,7 +9,7 @@ use nalgebra::{Isometry3, Vector3};
 use tools::demo::feed_only;
 use tools::physics::arm::VelocityPi;
 use tools::physics::sim::{ArmStructure, Cell, CellConfig, Drive, JointParams};
-use tools::robot::{ProfileError, RobotProfile, VelocityPiArm};
+use tools::robot::{ProfileError, RobotProfile};
 use tools::trials::{self, CellError, CellTrial, Misalignment};
 
 const ALIGNED: Misalignment = Misalignment {
@@ -35,7 +35,7 @@ fn aligned_trial(physics: CellConfig, profile: RobotProfile) -> Result<CellTrial
 
 /// The paper profile's arm with other gains and PI period (the mass and inertia its own).
 fn arm(kp: f64, ki: f64, period: f64) -> VelocityPi {
-    let VelocityPiArm { mass, inertia, .. } = match RobotProfile::paper() {
+    let VelocityPi { mass, inertia, .. } = match RobotProfile::paper() {
         RobotProfile::Paper(a) => a,
         RobotProfile::J519 { .. } => unreachable!("paper() is the paper profile"),
     };
@@ -115,7 +115,7 @@ fn the_paper_arm_in_free_space_follows_the_closed_form_step_response() {
     assert!(fine < 5e-3, "continuous PI, profile gains: {fine}");
     // At the profile's 1 kHz the zero-order hold lags by about half a period of
     // T/τ ≈ 0.1: within 6 % of the step.
-    let sampled = step_error(paper.drive(), v);
+    let sampled = step_error(paper, v);
     assert!(sampled < 0.06, "1 kHz PI, profile gains: {sampled}");
     assert!(sampled > fine, "the hold must cost something");
     // An underdamped pair (ζ ≈ 0.16) exercises the oscillatory closed form.
@@ -129,7 +129,7 @@ fn the_paper_arm_tracks_an_angular_velocity_reference() {
     let RobotProfile::Paper(paper) = RobotProfile::paper() else {
         unreachable!()
     };
-    let mut cell = cell_with(paper.drive(), mount);
+    let mut cell = cell_with(paper, mount);
     let w = Vector3::new(0.0, 0.05, 0.0);
     cell.command_twist(mount, Vector3::zeros(), w);
     cell.advance(0.5);
@@ -193,7 +193,7 @@ fn against_a_stiff_wall_the_paper_arm_settles_at_the_force_the_pi_predicts() {
     let RobotProfile::Paper(paper) = RobotProfile::paper() else {
         unreachable!()
     };
-    let mut cell = cell_with(paper.drive(), mount);
+    let mut cell = cell_with(paper, mount);
     let v = -2e-3;
     cell.command_twist(mount, Vector3::new(0.0, 0.0, v), Vector3::zeros());
     cell.advance(1.0);

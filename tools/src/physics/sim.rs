@@ -404,7 +404,12 @@ impl Cell {
         // The peg, a cylinder, with the link-side mass a point at its sensor end.
         let link = config.structure.link_mass;
         let m = peg + link;
-        let com_height = (peg * l / 2.0 + link * l) / m;
+        // Without a link mass, the peg's own centre to the bit (the cells of before).
+        let com_height = if link > 0.0 {
+            (peg * l / 2.0 + link * l) / m
+        } else {
+            l / 2.0
+        };
         let across = peg * (3.0 * r * r + l * l) / 12.0
             + peg * (com_height - l / 2.0).powi(2)
             + link * (l - com_height).powi(2);

@@ -455,13 +455,15 @@ fn header(options: &DemoOptions, derived_feed: &FeedLaw) -> String {
         derived_feed.admittance() * 1e3,
         options.gain_margin
     );
+    let chain = cell.physics.joint.behind(&cell.physics.structure);
     let _ = writeln!(
         md,
-        "Robot profile: {}; mount {:.3e} N/m lateral, {:.3e} N/m axial, {:.3e} N·m/rad tilt.",
+        "Robot profile: {}; motor side to peg (the arm's structure, the sensor and the peg in series) {:.3e} N/m lateral, {:.3e} N/m axial, {:.3e} N·m/rad tilt, damping ratio {}.",
         cell.robot.name(),
-        cell.physics.joint.lateral,
-        cell.physics.joint.axial,
-        cell.physics.joint.tilt
+        chain.lateral,
+        chain.axial,
+        chain.tilt,
+        chain.damping_ratio
     );
     let bounds = cell
         .conditions

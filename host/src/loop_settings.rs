@@ -4,6 +4,7 @@
 
 use serde::Deserialize;
 
+use crate::controller::{STREAM_MOTION_JERK, TORQUE_LEVEL_JERK};
 use crate::delay_check::{
     ArmDynamics, AxisLoop, CellLoops, DelayError, GainMargin, LoopProfile, StiffnessRange,
     shaping_lag,
@@ -11,15 +12,10 @@ use crate::delay_check::{
 use nalgebra::{Matrix6, Vector6};
 use shared::stability::LoopGains;
 
-/// The jerk limiter's limits (`InsertionSettings::paper`'s): linear 5 m/s³, 0.5 m/s²;
-/// angular 20 rad/s³, 5 rad/s². A torque-level loop has no jerk shaping
-/// ([`TORQUE_LEVEL_JERK`]): the law's acceleration limits alone.
-const JERK: (f64, f64) = (5.0, 20.0);
+/// The law's acceleration limits (`TwistLimits::default`'s): linear 0.5 m/s², angular
+/// 5 rad/s². The jerk limits are the profile's: [`STREAM_MOTION_JERK`] (5 m/s³,
+/// 20 rad/s³), or none on a torque-level loop ([`TORQUE_LEVEL_JERK`]).
 const ACCEL: (f64, f64) = (0.5, 5.0);
-/// The jerk limits of a torque-level velocity loop (the `paper` profile): none. Theorem
-/// 1's velocity PI takes the admittance block's `ẋ_c` as it comes; the jerk limiter is
-/// there for Stream Motion, which faults on joint jerk.
-pub const TORQUE_LEVEL_JERK: (f64, f64) = (f64::INFINITY, f64::INFINITY);
 /// The largest twist steps the admittance law commands (its speed limits, 20 mm/s and
 /// 10 °/s): the shaping lag of the largest step is the pessimistic one.
 const LARGEST_STEP: (f64, f64) = (0.020, 0.174_532_925_199_432_95);
@@ -166,8 +162,9 @@ impl LoopSettings {
         Ok(Self {
             cycle_ms,
             transport_delay_ms: cycle_ms + 16.0,
-            linear_shaping_lag_ms: shaping_lag(LARGEST_STEP.0, JERK.0, ACCEL.0)? * 1e3,
-            tilt_shaping_lag_ms: shaping_lag(LARGEST_STEP.1, JERK.1, ACCEL.1)? * 1e3,
+            linear_shaping_lag_ms: shaping_lag(LARGEST_STEP.0, STREAM_MOTION_JERK.0, ACCEL.0)?
+                * 1e3,
+            tilt_shaping_lag_ms: shaping_lag(LARGEST_STEP.1, STREAM_MOTION_JERK.1, ACCEL.1)? * 1e3,
             servo_bandwidth_hz: Some(25.0),
             arm: None,
             lateral_stiffness_n_per_m: LATERAL_CHAIN,

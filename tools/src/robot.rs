@@ -13,17 +13,13 @@
 
 use std::time::Duration;
 
-use host::loop_settings::{ArmSettings, TORQUE_LEVEL_JERK};
+use host::controller::{STREAM_MOTION_JERK, TORQUE_LEVEL_JERK};
+use host::loop_settings::ArmSettings;
 
 use crate::physics::arm::VelocityPi;
 use crate::physics::geometry::Geometry;
 use crate::physics::sim::{ArmStructure, CellConfig, Drive, JointParams, ServoParams};
 use crate::virtual_fanuc::{self, START_MOVE_DOCUMENTED};
-
-/// The jerk limits on Stream Motion: the insertion controller's defaults
-/// (`host::controller::InsertionSettings::paper`), *assumed* against the virtual
-/// mirror's unverified tables (docs/controller.md).
-pub const J519_JERK: (f64, f64) = (5.0, 20.0);
 
 /// The robot and the loop around it.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -209,13 +205,13 @@ impl RobotProfile {
     }
 
     /// The jerk limits the insertion controller shapes its twist with on this profile:
-    /// Stream Motion's (`InsertionSettings::paper`'s 5 m/s³ and 20 rad/s³: the J519
+    /// Stream Motion's ([`STREAM_MOTION_JERK`], `InsertionSettings::paper`'s: the J519
     /// interface faults on joint jerk); none on the torque-level loop
     /// ([`TORQUE_LEVEL_JERK`]), which takes the law's twist as it comes.
     pub fn jerk(&self) -> (f64, f64) {
         match self {
             Self::Paper(_) => TORQUE_LEVEL_JERK,
-            Self::J519 { .. } => J519_JERK,
+            Self::J519 { .. } => STREAM_MOTION_JERK,
         }
     }
 

@@ -26,6 +26,14 @@ use super::supervisor::{
     LawError, SensorFault, SensorSample, SetupError, StopReason, Supervisor, SupervisorLimits,
 };
 
+/// The jerk limits of a Stream Motion robot's twist, linear (m/s³) and angular
+/// (rad/s³): the interface faults on joint jerk (*assumed* against the virtual mirror's
+/// unverified tables, docs/controller.md). [`InsertionSettings::paper`]'s.
+pub const STREAM_MOTION_JERK: (f64, f64) = (5.0, 20.0);
+/// The jerk limits of a torque-level velocity loop: none. Theorem 1's velocity PI takes
+/// the admittance block's `ẋ_c` as it comes, so only the law's acceleration limits shape it.
+pub const TORQUE_LEVEL_JERK: (f64, f64) = (f64::INFINITY, f64::INFINITY);
+
 /// Everything one insertion is configured with.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct InsertionSettings {
@@ -119,7 +127,7 @@ impl InsertionSettings {
             sensor_in_flange,
             feed: FeedLaw::default(),
             limits: TwistLimits::default(),
-            jerk: (5.0, 20.0),
+            jerk: STREAM_MOTION_JERK,
             cycle: 0.008,
             approach,
             depth: 20e-3,

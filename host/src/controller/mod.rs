@@ -21,7 +21,8 @@ pub mod timing;
 pub mod trial;
 
 pub use insertion::{
-    ContactStats, CycleRecord, FeedSchedule, Insertion, InsertionSettings, Outcome, Step,
+    ContactStats, CycleRecord, FeedSchedule, Insertion, InsertionSettings, Outcome,
+    STREAM_MOTION_JERK, Step, TORQUE_LEVEL_JERK,
 };
 pub use poller::{Poller, PollerStats};
 pub use search::{Search, SearchSettings};

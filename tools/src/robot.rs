@@ -17,7 +17,6 @@ use host::controller::{STREAM_MOTION_JERK, TORQUE_LEVEL_JERK};
 use host::loop_settings::ArmSettings;
 
 use crate::physics::arm::VelocityPi;
-use crate::physics::geometry::Geometry;
 use crate::physics::sim::{ArmStructure, CellConfig, Drive, JointParams, ServoParams};
 use crate::virtual_fanuc::{self, START_MOVE_DOCUMENTED};
 
@@ -223,13 +222,6 @@ impl RobotProfile {
         }
     }
 
-    /// The flange–peg chain on this profile's robot: the sensor and the peg
-    /// ([`JointParams::sensor_and_peg`]), behind the arm's structure
-    /// ([`lr_mate_structure`]) on both profiles.
-    pub fn chain(&self, geometry: &Geometry) -> JointParams {
-        JointParams::sensor_and_peg(geometry)
-    }
-
     /// `physics` driven by this profile's robot. The chain (`joint`) and the servo stay
     /// the caller's (a cell file's): the profile only says what drives the mount.
     pub fn apply(&self, physics: CellConfig) -> CellConfig {
@@ -239,14 +231,14 @@ impl RobotProfile {
         }
     }
 
-    /// The default cell on this profile: the chain of [`Self::chain`] behind the LR
-    /// Mate's calibrated structure ([`lr_mate_structure`] at [`ARM_CALIBRATED`]), this
+    /// The default cell on this profile, the same chain on both: the sensor and the peg
+    /// ([`JointParams::sensor_and_peg`]) behind the LR Mate's structure ([`lr_mate_structure`] at [`ARM_CALIBRATED`]), this
     /// profile's servo, driven by this profile's robot, read by a Mini45 with a measured
     /// one's gauge noise.
     pub fn physics(&self) -> CellConfig {
         let base = CellConfig::default();
         self.apply(CellConfig {
-            joint: self.chain(&base.geometry),
+            joint: JointParams::sensor_and_peg(&base.geometry),
             structure: lr_mate_structure(ARM_CALIBRATED.0, ARM_CALIBRATED.1),
             servo: self.servo().unwrap_or(base.servo),
             gauge_noise_counts: crate::mini45::MEASURED_GAUGE_NOISE_COUNTS,

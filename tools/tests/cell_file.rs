@@ -56,11 +56,10 @@ fn the_shipped_files_are_the_compiled_in_cell() {
     assert_eq!(paper.physics.structure, calibrated);
     assert_eq!(j519.physics.structure, calibrated);
     assert_eq!(stiff.physics.structure, ArmStructure::STIFF);
+    // (`the_profiles_chains_are_the_sourced_series_stiffnesses` holds the stiff chain to
+    // its sourced sums.)
     let behind = stiff.physics.joint.behind(&stiff.physics.structure);
-    let chain = JointParams::stiff_chain(&g);
-    assert!((behind.lateral / chain.lateral - 1.0).abs() < 1e-12);
-    assert!((behind.axial / chain.axial - 1.0).abs() < 1e-12);
-    assert_eq!((behind.tilt, behind.damping_ratio), (chain.tilt, 0.7));
+    assert_eq!(behind, JointParams::stiff_chain(&g));
     assert!(matches!(stiff.robot, RobotProfile::J519 { .. }));
     // The calibrated stiffness and damping inside their sourced ranges.
     assert!((ARM_STIFFNESS_RANGE[0]..=ARM_STIFFNESS_RANGE[1]).contains(&calibrated.lateral));

@@ -151,8 +151,8 @@ impl ArmStructure {
 
     /// The stiff chain's arm of the survey (docs/cell-parameters.md §2): 1e6 N/m lateral
     /// and 2e6 axial, *assumed* ([`ARM_STRUCTURE_STIFFNESS`]), a rigid wrist, the chain's
-    /// damping ratio 0.7 and no link mass: the pessimistic `stiff` cell, whose chain is
-    /// [`JointParams::stiff_chain`].
+    /// damping ratio 0.7 and no link mass: the pessimistic `stiff` cell
+    /// ([`JointParams::stiff_chain`]).
     pub const STIFF: Self = Self {
         lateral: ARM_STRUCTURE_STIFFNESS.0,
         axial: ARM_STRUCTURE_STIFFNESS.1,
@@ -201,19 +201,13 @@ impl JointParams {
         }
     }
 
-    /// [`Self::sensor_and_peg`] in series with the arm's structure
-    /// ([`ARM_STRUCTURE_STIFFNESS`], *assumed*): the flange-to-peg chain of a
-    /// position-streamed robot, whose arm is a kinematic servo target (the `j519`
-    /// profile). At the default geometry 9.4e5 N/m lateral, 1.95e6 axial: the joint
-    /// alone of docs/cell-parameters.md §2 (its 7.9e5 / 1.4e6 include the contact,
-    /// which the physics models itself).
+    /// [`Self::sensor_and_peg`] behind the survey's stiff arm ([`ArmStructure::STIFF`]:
+    /// [`ARM_STRUCTURE_STIFFNESS`], *assumed*, a rigid wrist): the `stiff` cell's chain.
+    /// At the default geometry 9.4e5 N/m lateral, 1.95e6 axial: the joint alone of
+    /// docs/cell-parameters.md §2 (its 7.9e5 / 1.4e6 include the contact, which the
+    /// physics models itself).
     pub fn stiff_chain(geometry: &Geometry) -> Self {
-        let chain = Self::sensor_and_peg(geometry);
-        Self {
-            lateral: series(&[chain.lateral, ARM_STRUCTURE_STIFFNESS.0]),
-            axial: series(&[chain.axial, ARM_STRUCTURE_STIFFNESS.1]),
-            ..chain
-        }
+        Self::sensor_and_peg(geometry).behind(&ArmStructure::STIFF)
     }
 
     /// This chain behind the arm's `structure`: each stiffness in series with the arm's,

@@ -22,15 +22,15 @@
 //! two-point contact is the hole's chamfer, plus `l`, plus the peg's chamfer along the
 //! axis ([`two_point_depth`]).
 //!
-//! The oracle ([`oracle`]) adds `ω = −g·τ` to the controller's commanded tip angular
+//! The oracle ([`Oracle`], through [`probe`]) adds `ω = −g·τ` to the controller's commanded tip angular
 //! velocity each cycle, `τ` the peg's true tilt vector relative to the hole's axis
 //! (rotation vector taking the hole's axis to the peg's), through
 //! [`crate::trials::Injection::tip_twist`] on the arm link: a test and analysis
 //! facility, nothing in `host` changes. Acting from the trial's start
 //! ([`Oracle::FromStart`]) it also rights the peg in free air before contact, a loose
-//! bound; [`Oracle::AfterContact`] ([`oracle_after_contact`]) switches on only at the
-//! first cycle at which the physics reports a contact ([`in_contact`]) and stays on
-//! ([`ContactLatch`]), a tighter one. The twist is evaluated once per control cycle, on
+//! bound; [`Oracle::AfterContact`] switches on only at the first cycle at which the
+//! physics reports a contact ([`in_contact`]) and stays on ([`ContactLatch`]), a
+//! tighter one. The twist is evaluated once per control cycle, on
 //! the state of the cycle's last substep, so the latch sees a contact at the first
 //! cycle boundary that has one (a touch made and lost within one cycle goes unseen).
 
@@ -155,12 +155,17 @@ pub enum Oracle {
 }
 
 impl Oracle {
-    /// Its gain, rad/s per rad (0 when off).
-    pub fn gain(self) -> f64 {
-        match self {
-            Oracle::Off => 0.0,
-            Oracle::FromStart(g) | Oracle::AfterContact(g) => g,
-        }
+    /// The angular velocity it adds (rad/s, hole frame) for the peg's true tilt vector
+    /// `tilt` when the contact latch is `touched`: `−g·τ` when it acts, zero otherwise.
+    pub fn twist(self, tilt: Vector3<f64>, touched: bool) -> [f64; 3] {
+        let g = match self {
+            Oracle::Off => return [0.0; 3],
+            Oracle::FromStart(g) => g,
+            Oracle::AfterContact(_) if !touched => return [0.0; 3],
+            Oracle::AfterContact(g) => g,
+        };
+        let w = -g * tilt;
+        [w.x, w.y, w.z]
     }
 }
 
@@ -182,28 +187,6 @@ impl ContactLatch {
     pub fn update(&mut self, contact: bool) -> bool {
         self.on |= contact;
         self.on
-    }
-
-    /// Whether it has latched.
-    pub fn is_on(&self) -> bool {
-        self.on
-    }
-}
-
-/// `twist`, switched on by `contact` and latched ([`ContactLatch`]): zero (and
-/// `twist` not called) until the first state at which `contact` holds, `twist` from
-/// that state on.
-pub fn latched<S: ?Sized>(
-    mut contact: impl FnMut(&S) -> bool,
-    mut twist: impl FnMut(&S) -> [f64; 3],
-) -> impl FnMut(&S) -> [f64; 3] {
-    let mut latch = ContactLatch::default();
-    move |state: &S| {
-        if latch.update(contact(state)) {
-            twist(state)
-        } else {
-            [0.0; 3]
-        }
     }
 }
 
@@ -259,36 +242,9 @@ pub fn probe(oracle: Oracle) -> (TipTwist, Rc<RefCell<Probe>>) {
         p.final_lean = Vector3::new(axis.x, axis.y, 0.0)
             .try_normalize(1e-12)
             .unwrap_or_else(Vector3::zeros);
-        let acts = match oracle {
-            Oracle::Off => false,
-            Oracle::FromStart(_) => true,
-            Oracle::AfterContact(_) => touched,
-        };
-        if !acts {
-            return [0.0; 3];
-        }
-        let w = -oracle.gain() * tau;
-        [w.x, w.y, w.z]
+        oracle.twist(tau, touched)
     });
     (twist, out)
-}
-
-/// The oracle: `ω = −righting·τ` from the peg's true tilt vector `τ` ([`tilt_vector`]).
-pub fn oracle(righting: f64) -> TipTwist {
-    Box::new(righting_twist(righting))
-}
-
-/// The oracle switched on at the first contact and latched ([`latched`],
-/// [`in_contact`]): nothing before, `ω = −righting·τ` from then on.
-pub fn oracle_after_contact(righting: f64) -> TipTwist {
-    Box::new(latched(in_contact, righting_twist(righting)))
-}
-
-fn righting_twist(righting: f64) -> impl FnMut(&Cell) -> [f64; 3] {
-    move |cell: &Cell| {
-        let w = -righting * tilt_vector(cell);
-        [w.x, w.y, w.z]
-    }
 }
 
 /// The oracle's gain chosen for the `paper` profile's arm, rad/s per rad: the arm's
@@ -553,29 +509,20 @@ mod tests {
 
     #[test]
     fn the_after_contact_twist_is_zero_before_contact_and_latches() {
-        // States: (in contact, tilt); the twist is −5·tilt about y once latched.
-        let calls = std::cell::Cell::new(0);
-        let mut twist = latched(
-            |s: &(bool, f64)| s.0,
-            |s: &(bool, f64)| {
-                calls.set(calls.get() + 1);
-                [0.0, -5.0 * s.1, 0.0]
-            },
-        );
-        assert_eq!(twist(&(false, 0.02)), [0.0; 3]);
-        assert_eq!(twist(&(false, 0.01)), [0.0; 3]);
-        assert_eq!(calls.get(), 0, "not asked before contact");
-        assert_eq!(twist(&(true, 0.01)), [0.0, -0.05, 0.0]);
-        // Contact lost: it stays on.
-        assert_eq!(twist(&(false, 0.004)), [0.0, -0.02, 0.0]);
-        assert_eq!(calls.get(), 2);
-        let mut latch = ContactLatch::default();
-        let seen: Vec<bool> = [false, true, false, false]
-            .into_iter()
-            .map(|c| latch.update(c))
-            .collect();
-        assert_eq!(seen, [false, true, true, true]);
-        assert!(latch.is_on());
+        // The twist `probe` adds, cycle by cycle: in contact or not, and the tilt; the
+        // twist is −5·tilt once latched, zero before; off, never; from the start, always.
+        let tau = |y: f64| Vector3::new(0.0, y, 0.0);
+        let cycles = [(false, 0.02), (false, 0.01), (true, 0.01), (false, 0.004)];
+        let run = |oracle: Oracle| {
+            let mut latch = ContactLatch::default();
+            cycles
+                .iter()
+                .map(|&(contact, y)| oracle.twist(tau(y), latch.update(contact))[1])
+                .collect::<Vec<f64>>()
+        };
+        assert_eq!(run(Oracle::AfterContact(5.0)), [0.0, 0.0, -0.05, -0.02]);
+        assert_eq!(run(Oracle::FromStart(5.0)), [-0.1, -0.05, -0.05, -0.02]);
+        assert_eq!(run(Oracle::Off), [0.0; 4]);
     }
 
     #[test]

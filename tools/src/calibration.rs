@@ -10,7 +10,6 @@
 use shared::gmr::CellGmr;
 
 use crate::cell_file::VirtualCell;
-use crate::physics::sim::ArmStructure;
 use crate::robot::lr_mate_structure;
 use crate::trials::{self, CellError, CellTrial, MisalignmentDraw};
 
@@ -105,26 +104,23 @@ pub fn starts(seed: u64, count: u64) -> Vec<trials::Misalignment> {
         .collect()
 }
 
-/// One trial of `gmr` on `cell` with the arm's structure replaced by `structure`, at the
-/// paper's feed.
+/// One trial of `gmr` from `start` on `cell` at the paper's task settings (its feed, no
+/// adjustment), with `injection` (the faults or analysis twist of
+/// [`trials::Injection`]; its default: none).
 pub fn trial(
     gmr: &CellGmr,
     cell: &VirtualCell,
-    structure: ArmStructure,
     start: &trials::Misalignment,
+    injection: trials::Injection,
 ) -> Result<CellTrial, CellError> {
-    let physics = crate::physics::sim::CellConfig {
-        structure,
-        ..cell.physics
-    };
     trials::run(
         gmr,
-        physics,
+        cell.physics,
         cell.robot,
         start,
         |_| {},
         None,
-        Default::default(),
+        injection,
     )
 }
 
@@ -152,12 +148,14 @@ pub struct SweepPoint {
     pub damping_ratio: f64,
     pub median: TrialFigures,
     pub each: Vec<TrialFigures>,
-    /// Starts that inserted, of all.
-    pub inserted: usize,
-    pub trials: usize,
 }
 
 impl SweepPoint {
+    /// The starts that inserted.
+    pub fn inserted(&self) -> usize {
+        self.each.iter().filter(|t| t.inserted).count()
+    }
+
     /// The share of the inserted trials whose figure `f` is at most [P]'s: where [P]'s
     /// one trial falls in this cell's spread of trials (0.5: the median).
     pub fn share_below(&self, f: fn(&TrialFigures) -> f64) -> f64 {
@@ -248,8 +246,8 @@ pub fn sweep(
         trial(
             &models[point],
             c,
-            c.physics.structure,
             &starts[i % starts.len()],
+            Default::default(),
         )
         .map(|t| TrialFigures::of(&t, depth))
     })?;
@@ -274,8 +272,6 @@ pub fn sweep(
                     outcome: "median of the inserted",
                     true_depth: m(|f| f.true_depth),
                 },
-                inserted: inserted.len(),
-                trials: figures.len(),
                 each: figures.to_vec(),
             }
         })

@@ -325,9 +325,9 @@ pub struct TiltRun {
     pub end_ratios: Option<(f64, f64)>,
 }
 
-/// Runs `gmr` from `start` on `cell` at the paper's task settings (the calibration's,
-/// `tools::calibration::trial`), with `oracle` ([`Oracle::Off`]: the normal run, probed
-/// only), judged inserted at `depth` m.
+/// Runs `gmr` from `start` on `cell` at the paper's task settings
+/// ([`crate::calibration::trial`]), with `oracle` ([`Oracle::Off`]: the normal run,
+/// probed only), judged inserted at `depth` m.
 pub fn run(
     gmr: &shared::gmr::CellGmr,
     cell: &VirtualCell,
@@ -340,15 +340,7 @@ pub fn run(
         tip_twist: Some(twist),
         ..trials::Injection::default()
     };
-    let trial = trials::run(
-        gmr,
-        cell.physics,
-        cell.robot,
-        start,
-        |_| {},
-        None,
-        injection,
-    )?;
+    let trial = crate::calibration::trial(gmr, cell, start, injection)?;
     let probe = seen.borrow().clone();
     // The start's lean (where the peg's top points, hole frame ≈ tip frame at ~1°).
     let axis = start.tip_in_hole(APPROACH).rotation * Vector3::z();

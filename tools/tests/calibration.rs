@@ -37,7 +37,8 @@ fn the_paper_cell_is_consistent_with_figs_12_13_at_the_papers_feed() {
         assert!(f.outcome == "success" || f.outcome == "jam", "{f:?}");
         assert!(f.peak_force < 40.0, "{f:?}");
     }
-    assert!(p.inserted >= p.trials / 4, "{} of {}", p.inserted, p.trials);
+    let trials = p.each.len();
+    assert!(p.inserted() >= trials / 4, "{} of {trials}", p.inserted());
     // [P]'s trial is a typical one of this cell: its peak force, peak torque and total
     // time each fall between the 10th and the 90th percentile of the inserted trials
     // (measured at 64 starts: the 27–41st).

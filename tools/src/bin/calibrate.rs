@@ -142,7 +142,7 @@ fn main() -> ExitCode {
             row(
                 format!("{:.3e}{outside} | {:.4}", p.stiffness, p.damping_ratio),
                 &p.median,
-                format!("{}/{}", p.inserted, p.trials),
+                format!("{}/{}", p.inserted(), p.each.len()),
                 format!("{:.3}", p.median.distance(&PAPER)),
             );
         }

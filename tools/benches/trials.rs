@@ -59,9 +59,18 @@ fn main() {
             std::process::exit(2);
         }
     };
+    // `cargo bench -p tools --bench trials -- jam` runs the cases whose name has "jam"
+    // (cargo adds `--bench`).
+    let filter: Vec<String> = std::env::args()
+        .skip(1)
+        .filter(|a| !a.starts_with("--"))
+        .collect();
     println!("| case | outcome | simulated s | median | min | max | target |");
     println!("|---|---|---:|---:|---:|---:|---:|");
-    for (name, start) in cases() {
+    let chosen = cases()
+        .into_iter()
+        .filter(|(name, _)| filter.is_empty() || filter.iter().any(|f| name.contains(f.as_str())));
+    for (name, start) in chosen {
         let mut rates = Vec::new();
         let mut last = None;
         for _ in 0..4 {

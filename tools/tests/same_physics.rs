@@ -1,12 +1,20 @@
-//! The physics as it was when the reference set was recorded (issue 24): 50 whole
-//! trials, every condition of Table I and (e), every outcome the cell gives (inserted,
-//! jammed, aborted, timed out), on both robot profiles, run again and held to their
-//! recording: the same outcome, the same length, and every force and moment of the
-//! wrench the controller saw within 1 % of that trial's recorded peak.
+//! The physics held to its recordings (issue 24): 50 whole trials, every condition of
+//! Table I and (e), every outcome the cell gives (inserted, jammed, aborted, timed
+//! out), on both robot profiles.
 //!
-//! The set was recorded before the contact queries were made fast, so a change there
-//! that changes what the peg meets shows here. To record it anew (only for a change
-//! that is meant to change the physics, said in its commit):
+//! - **The same outcomes as before the contact queries were made fast**: every trial
+//!   ends as it did on the physics of commit 84cdb19 (`reference-outcomes-before.json`,
+//!   recorded then by this test).
+//! - **The same traces as recorded**: the same length, and every force and moment of
+//!   the wrench the controller saw within 1 % of that trial's peak
+//!   (`reference-trials.json`).
+//!
+//! The traces are held only to the physics' own recording, not to the one before the
+//! speed-up: a trial in contact is chaotic. Converging the old golden-section search
+//! one step further (30 → 31 iterations, a sub-nanometre change) moved the traces of
+//! 46 of these 50 trials by more than 1 % of their peak (up to 175 %) and no outcome;
+//! so did the speed-up, whose arithmetic differs from the old in the last bits. A
+//! change meant to change the physics records the traces anew, said in its commit:
 //! `RECORD_REFERENCE_TRIALS=1 cargo test -p tools --test same_physics --release`.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // a test fails by panicking
 use std::path::{Path, PathBuf};
@@ -248,6 +256,18 @@ fn fifty_trials_run_as_they_were_recorded() {
         }
     }
     println!("outcomes in the set: {outcomes:?}");
+    // Every outcome as on the physics before the speed-up.
+    let text = std::fs::read_to_string(data("reference-outcomes-before.json")).unwrap();
+    let before: Value = serde_json::from_str(&text).unwrap();
+    let before = before["trials"].as_array().unwrap();
+    assert_eq!(before.len(), cases.len());
+    for ((case, trial), b) in cases.iter().zip(&trials).zip(before) {
+        assert_eq!(b["name"].as_str(), Some(case.name.as_str()));
+        let (was, is) = (b["outcome"].as_str().unwrap(), outcome(trial));
+        if was != is {
+            failures.push(format!("{}: {is}, before the speed-up {was}", case.name));
+        }
+    }
     // The set covers every outcome, or it proves nothing about the ones it lacks.
     for name in ["Success", "Jam", "Abort", "Timeout"] {
         assert!(

@@ -12,6 +12,7 @@
 //! (zero-order hold), as a torque-level loop on a real controller would.
 //! Against the peg the arm feels the reaction of the flange–peg chain.
 
+use super::rotation::{rotation_vector, turn};
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 
 /// The arm's dynamics and its velocity PI (see the module docs). Every value is the
@@ -137,7 +138,7 @@ impl Arm {
         if time + 0.5 * dt >= self.samples as f64 * p.period {
             self.samples += 1;
             let e_p = state.pose.translation.vector - self.reference.translation.vector;
-            let e_r = (state.pose.rotation * self.reference.rotation.inverse()).scaled_axis();
+            let e_r = rotation_vector(&(state.pose.rotation * self.reference.rotation.inverse()));
             self.force = (self.reference_linear - *state.linear) * p.kp.0 - e_p * p.ki.0;
             self.torque = (self.reference_angular - *state.angular) * p.kp.1 - e_r * p.ki.1;
         }
@@ -145,11 +146,11 @@ impl Arm {
         *state.angular += (self.torque + gravity.1 + reaction.1) * (dt / p.inertia);
         *state.pose = Isometry3::from_parts(
             Translation3::from(state.pose.translation.vector + *state.linear * dt),
-            UnitQuaternion::from_scaled_axis(*state.angular * dt) * state.pose.rotation,
+            turn(*state.angular * dt) * state.pose.rotation,
         );
         self.reference = Isometry3::from_parts(
             Translation3::from(self.reference.translation.vector + self.reference_linear * dt),
-            UnitQuaternion::from_scaled_axis(self.reference_angular * dt) * self.reference.rotation,
+            turn(self.reference_angular * dt) * self.reference.rotation,
         );
     }
 }

@@ -10,9 +10,9 @@
 //! sampled at 24 points would be 8 µm off a true circle between samples; the
 //! refinement removes that.
 
-use nalgebra::{Isometry3, Point3, Vector3};
+use nalgebra::{Isometry3, UnitQuaternion, Vector2, Vector3};
 
-use super::geometry::{Geometry, Profile, Region, Solid, hole_sdf, peg_sdf, signed_distance};
+use super::geometry::{Geometry, Profile, Region, Solid, expansion, signed_distance};
 
 const SAMPLES: usize = 16;
 const REFINE_ITERATIONS: usize = 30;
@@ -26,17 +26,42 @@ const MAX_SCAN_INTERVAL: f64 = 5e-3;
 /// far less than this in one substep.
 const TRACK_WINDOW: f64 = 0.03;
 const TRACK_ITERATIONS: usize = 16;
-/// Probe spacing (rad) of the parabolic step: 63 µm of arc on the peg's rim.
-const TRACK_STEP: f64 = 0.005;
+/// The longest Newton step (rad) a tracked contact takes in one substep: 127 µm of
+/// arc on the peg's rim, far more than a contact moves in one.
+const TRACK_REACH: f64 = 0.01;
+/// The depth (m) a Newton step must gain for a contact to move: a femtometre, 1e-9
+/// of a contact's depth. A contact on a nearly flat bump (a rim lying on a face)
+/// stays put rather than chase a peak that moves faster than it can follow
+/// (which gains energy: see [`ContactModel::follow`]).
+const CONVERGED: f64 = 1e-15;
+/// The most Newton steps a tracked contact takes in one substep before the window's
+/// search (18 probes) takes over: one or two from a peak that moved a substep's
+/// worth, a few more on a corner's ridge.
+const NEWTON_STEPS: usize = 6;
+
+/// The most bumps within [`MARGIN`] of contact that an edge follows between full
+/// searches (a rim in the bore has one or two; a rim lying nearly flat has a bump at
+/// every sample, which the full search handles better).
+const MAX_NEAR: usize = 2;
+
+/// An angle along an edge with its cosine and sine.
+type Angle = (f64, (f64, f64));
 
 /// What [`ContactModel::track`] remembers between substeps.
 #[derive(Clone, Debug, Default)]
 pub struct Tracker {
     next_scan: Vec<f64>,
-    /// Per edge, the contacts' angles with their cosines and sines.
-    tracked: Vec<Vec<(f64, (f64, f64))>>,
-    /// Scratch for the re-found contacts (kept to avoid an allocation per substep).
+    /// Per edge, the contacts' angles.
+    tracked: Vec<Vec<Angle>>,
+    /// Per edge, the bumps the last full search found within [`MARGIN`] of contact:
+    /// followed like contacts, so that the next full search waits for the rest of the
+    /// edge's gap instead of theirs (a rim sliding down a chamfer or along the bore
+    /// wall has one at all times).
+    near: Vec<Vec<Angle>>,
+    /// Scratch for the re-found contacts and the near bumps still near (kept to avoid
+    /// an allocation per substep).
     found: Vec<Contact>,
+    still_near: Vec<Angle>,
 }
 
 /// Which edge is in contact.
@@ -79,6 +104,48 @@ struct EdgeCircle {
     radius: f64,
     z: f64,
     on_peg: bool,
+}
+
+/// An edge circle placed for one pose of the peg, in the frame of the other body's
+/// profile (the world's for the peg's edges, the peg's for the hole's): its point at
+/// angle φ is `cos φ · x + sin φ · y + centre`. Made once per edge and substep, so
+/// that a probe costs two scaled vectors instead of a rotation.
+#[derive(Clone, Copy, Debug)]
+struct Placed {
+    x: Vector3<f64>,
+    y: Vector3<f64>,
+    centre: Vector3<f64>,
+    /// The peg's rotation, which turns a hole edge's normal from the peg frame back.
+    rotation: UnitQuaternion<f64>,
+}
+
+impl Placed {
+    fn new(edge: &EdgeCircle, pose: &Isometry3<f64>) -> Self {
+        let (r, z) = (edge.radius, edge.z);
+        let rotation = pose.rotation;
+        if edge.on_peg {
+            Self {
+                x: rotation * Vector3::new(r, 0.0, 0.0),
+                y: rotation * Vector3::new(0.0, r, 0.0),
+                centre: rotation * Vector3::new(0.0, 0.0, z) + pose.translation.vector,
+                rotation,
+            }
+        } else {
+            let back = rotation.inverse();
+            Self {
+                x: back * Vector3::new(r, 0.0, 0.0),
+                y: back * Vector3::new(0.0, r, 0.0),
+                centre: back * (Vector3::new(0.0, 0.0, z) - pose.translation.vector),
+                rotation,
+            }
+        }
+    }
+
+    /// The edge's point at the angle of cosine `c` and sine `s`.
+    #[inline(always)]
+    fn at(&self, c: f64, s: f64) -> Vector3<f64> {
+        self.x * c + self.y * s + self.centre
+    }
 }
 
 /// The contact query for one peg/hole pair.
@@ -151,70 +218,93 @@ impl ContactModel {
         signed_distance(&self.geometry, Solid::Hole, &self.hole, p).0
     }
 
-    /// Depth, point and normal of `edge` at `angle` for the peg at `pose`.
-    fn probe(&self, edge: &EdgeCircle, angle: f64, pose: &Isometry3<f64>) -> Contact {
+    /// Depth, point and normal of `edge` at `angle`, placed at `at`.
+    fn probe(&self, edge: &EdgeCircle, angle: f64, at: &Placed) -> Contact {
         let (s, c) = angle.sin_cos();
-        self.probe_at(edge, angle, c, s, pose)
+        self.probe_at(edge, angle, c, s, at)
     }
 
     /// [`Self::probe`]'s depth alone (no normal: what the searches compare).
-    fn depth(&self, edge: &EdgeCircle, angle: f64, pose: &Isometry3<f64>) -> f64 {
+    fn depth(&self, edge: &EdgeCircle, angle: f64, at: &Placed) -> f64 {
         let (s, c) = angle.sin_cos();
-        self.depth_at(edge, c, s, pose).0
+        self.depth_at(edge, c, s, at).0
     }
 
     /// [`Self::depth`] with the angle's cosine and sine given, and the region of the
     /// other body's boundary it is measured to.
     #[inline(always)]
-    fn depth_at(&self, edge: &EdgeCircle, c: f64, s: f64, pose: &Isometry3<f64>) -> (f64, Region) {
-        let local = Point3::new(edge.radius * c, edge.radius * s, edge.z);
+    fn depth_at(&self, edge: &EdgeCircle, c: f64, s: f64, at: &Placed) -> (f64, Region) {
+        let p = at.at(c, s);
         let (d, region) = if edge.on_peg {
-            let p = pose * local;
-            signed_distance(&self.geometry, Solid::Hole, &self.hole, &p.coords)
+            signed_distance(&self.geometry, Solid::Hole, &self.hole, &p)
         } else {
-            let in_peg = pose.inverse_transform_point(&local);
-            signed_distance(&self.geometry, Solid::Peg, &self.peg, &in_peg.coords)
+            signed_distance(&self.geometry, Solid::Peg, &self.peg, &p)
         };
         (-d, region)
     }
 
     /// [`Self::probe`] with the angle's cosine and sine given (the scan's table).
-    fn probe_at(
+    fn probe_at(&self, edge: &EdgeCircle, angle: f64, c: f64, s: f64, at: &Placed) -> Contact {
+        self.probe_expanded(edge, angle, c, s, at).0
+    }
+
+    /// [`Self::probe_at`] with the depth's first and second derivatives along the
+    /// edge (m/rad, m/rad²), from the other body's signed distance to second order
+    /// at the point `p(φ) = cos φ · x + sin φ · y + centre`: `d' = −∇s · p'` and
+    /// `d'' = −(p'ᵀ H p' + ∇s · p'')`, with `p' = −sin φ · x + cos φ · y` and
+    /// `p'' = −(p − centre)`.
+    fn probe_expanded(
         &self,
         edge: &EdgeCircle,
         angle: f64,
         c: f64,
         s: f64,
-        pose: &Isometry3<f64>,
-    ) -> Contact {
-        let local = Point3::new(edge.radius * c, edge.radius * s, edge.z);
-        let (point, d, gradient) = if edge.on_peg {
-            let p = pose * local;
-            let (d, g) = hole_sdf(&self.geometry, &self.hole, &p.coords);
-            (p.coords, d, g)
+        at: &Placed,
+    ) -> (Contact, f64, f64) {
+        let p = at.at(c, s);
+        let (solid, profile) = if edge.on_peg {
+            (Solid::Hole, &self.hole)
+        } else {
+            (Solid::Peg, &self.peg)
+        };
+        let e = expansion(&self.geometry, solid, profile, &p);
+        let (point, gradient) = if edge.on_peg {
+            (p, e.gradient)
         } else {
             // The peg's gradient is the way out of the peg: the hole pushes the opposite way.
-            let in_peg = pose.inverse_transform_point(&local);
-            let (d, g) = peg_sdf(&self.geometry, &self.peg, &in_peg.coords);
-            (local.coords, d, -(pose.rotation * g))
+            let local = Vector3::new(edge.radius * c, edge.radius * s, edge.z);
+            (local, -(at.rotation * e.gradient))
         };
         let slope = gradient.norm();
-        Contact {
+        let contact = Contact {
             feature: edge.feature,
             angle,
             point,
             normal: gradient / slope,
-            depth: -d,
+            depth: -e.value,
             slope,
             unit: (c, s),
-        }
+        };
+        let (tangent, bend) = (at.y * c - at.x * s, at.centre - p);
+        // The tangent in the (radial, z) plane, and the part of it around the axis.
+        let along = Vector2::new(e.radial.dot(&tangent), tangent.z);
+        let around = tangent.x * tangent.x + tangent.y * tangent.y - along.x * along.x;
+        let curvature_around = if e.rho > 1e-12 {
+            e.gradient_2d.x / e.rho * around
+        } else {
+            0.0
+        };
+        let first = e.gradient.dot(&tangent);
+        let second = along.dot(&(e.hessian_2d * along)) + curvature_around + e.gradient.dot(&bend);
+        (contact, -first, -second)
     }
 
     /// All contacts of the peg at `pose` (tip frame in the world), appended to `out`:
     /// the full search on every edge.
     pub fn contacts(&self, pose: &Isometry3<f64>, out: &mut Vec<Contact>) {
+        let (mut near, mut found) = (Vec::new(), Vec::new());
         for edge in &self.edges {
-            self.scan_edge(edge, pose, out);
+            self.scan_edge(edge, &Placed::new(edge, pose), out, &mut near, &mut found);
         }
     }
 
@@ -223,7 +313,9 @@ impl ContactModel {
         Tracker {
             next_scan: vec![f64::NEG_INFINITY; self.edges.len()],
             tracked: vec![Vec::new(); self.edges.len()],
+            near: vec![Vec::new(); self.edges.len()],
             found: Vec::new(),
+            still_near: Vec::new(),
         }
     }
 
@@ -243,27 +335,44 @@ impl ContactModel {
         for (k, edge) in self.edges.iter().enumerate() {
             let first = out.len();
             let mut scan = time >= tracker.next_scan[k];
+            if !scan && tracker.tracked[k].is_empty() && tracker.near[k].is_empty() {
+                continue; // clear of the other body until the next full search
+            }
+            let at = Placed::new(edge, pose);
             if !scan {
-                let found = &mut tracker.found;
+                let (found, still_near) = (&mut tracker.found, &mut tracker.still_near);
                 found.clear();
+                still_near.clear();
                 let mut lost = false;
                 for &(angle, unit) in &tracker.tracked[k] {
-                    match self.follow(edge, angle, unit, pose) {
+                    match self.follow(edge, angle, unit, &at) {
                         Some(c) if c.depth > 0.0 => found.push(c),
                         Some(_) => lost = true,
                         // The peak left the window: only a full search finds it now.
                         None => scan = true,
                     }
                 }
+                for &(angle, unit) in &tracker.near[k] {
+                    match self.follow(edge, angle, unit, &at) {
+                        // A new contact starts where the full search puts it, at the
+                        // bump's deepest point: the parabolic step's point short of it
+                        // would gain energy as later steps move it there.
+                        Some(c) if c.depth > 0.0 => scan = true,
+                        Some(c) if c.depth > -MARGIN => still_near.push((c.angle, c.unit)),
+                        Some(_) => lost = true,
+                        None => scan = true,
+                    }
+                }
                 if !scan {
                     merge_runs(found, std::f64::consts::TAU / SAMPLES as f64, out);
+                    std::mem::swap(&mut tracker.near[k], still_near);
                     if lost {
                         tracker.next_scan[k] = time; // the contact set changed: look again
                     }
                 }
             }
             if scan {
-                let gap = self.scan_edge(edge, pose, out);
+                let gap = self.scan_edge(edge, &at, out, &mut tracker.near[k], &mut tracker.found);
                 let interval =
                     ((gap - MARGIN) / speed_bound.max(1e-6)).clamp(0.0, MAX_SCAN_INTERVAL);
                 tracker.next_scan[k] = time + interval;
@@ -273,14 +382,25 @@ impl ContactModel {
         }
     }
 
-    /// The full search of one edge, appending its contacts; returns the smallest gap
-    /// between the edge and the other body away from those contacts (m).
-    fn scan_edge(&self, edge: &EdgeCircle, pose: &Isometry3<f64>, out: &mut Vec<Contact>) -> f64 {
+    /// The full search of one edge, appending its contacts to `out` and up to
+    /// [`MAX_NEAR`] bumps within [`MARGIN`] of contact to `near` (cleared first);
+    /// returns the smallest gap between the edge and the other body away from those
+    /// (m). `found`: scratch.
+    fn scan_edge(
+        &self,
+        edge: &EdgeCircle,
+        at: &Placed,
+        out: &mut Vec<Contact>,
+        near: &mut Vec<Angle>,
+        found: &mut Vec<Contact>,
+    ) -> f64 {
+        near.clear();
+        found.clear();
         let step = std::f64::consts::TAU / SAMPLES as f64;
         let reach = edge.radius * step / 2.0;
         let probes: [(f64, Region); SAMPLES] = std::array::from_fn(|i| {
             let (c, s) = self.unit[i];
-            self.depth_at(edge, c, s, pose)
+            self.depth_at(edge, c, s, at)
         });
         let depths = probes.map(|p| p.0);
         let mut gap = f64::INFINITY;
@@ -289,7 +409,6 @@ impl ContactModel {
             // depth exceeds them by at most `reach`.
             return depths.iter().map(|d| -d - reach).fold(gap, f64::min);
         }
-        let mut found: Vec<Contact> = Vec::new();
         for i in 0..SAMPLES {
             let (before, after) = ((i + SAMPLES - 1) % SAMPLES, (i + 1) % SAMPLES);
             let (prev, next) = (depths[before], depths[after]);
@@ -321,61 +440,74 @@ impl ContactModel {
                 edge,
                 i as f64 * step - step,
                 i as f64 * step + step,
-                pose,
+                at,
                 REFINE_ITERATIONS,
             );
             if c.depth > 0.0 {
                 found.push(c);
+            } else if c.depth > -MARGIN && near.len() < MAX_NEAR {
+                near.push((c.angle, c.unit));
             } else {
                 gap = gap.min(-c.depth);
             }
         }
-        merge_runs(&mut found, step, out);
+        merge_runs(found, step, out);
         gap
     }
 
-    /// Re-finds a contact near its last angle: one parabolic step through three
-    /// probes `TRACK_STEP` apart (exact for the locally quadratic depth of a smooth
-    /// bump), falling back to a golden-section search of the window when the bump is
-    /// not convex there or its peak has moved out of reach. `None` when the peak has
-    /// left the window too: a rim lying nearly flat precesses faster than the window
-    /// per substep, and the window's edge in its place would be a point short of the
-    /// deepest, which the next substep's step towards the peak turns into energy
-    /// from nowhere (the chamfered peg's drop on a flat gained 5 % so).
-    /// `unit`: the angle's `(cos, sin)`, as the contact's probe computed them.
+    /// Re-finds a contact near its last angle by Newton's method on the depth along
+    /// the edge, to where a step would gain less depth than [`CONVERGED`] (on a
+    /// corner's rounded ridge, onto the ridge), falling back to a golden-section
+    /// search of the window when the bump is not convex there, a step loses depth,
+    /// or the peak is beyond [`TRACK_REACH`]. `None` when the peak has left the
+    /// window too: a rim lying nearly flat precesses faster than the window per
+    /// substep, and the window's edge in its place would be a point short of the
+    /// deepest, which the next substep's step towards the peak turns into energy from
+    /// nowhere (the chamfered peg's drop on a flat gained 5 % so). A point short of
+    /// the deepest gains energy so in any case: the search ends at the peak, never a
+    /// step before it. `unit`: the angle's `(cos, sin)`, as the contact's probe
+    /// computed them.
     fn follow(
         &self,
         edge: &EdgeCircle,
         angle: f64,
         (c0, s0): (f64, f64),
-        pose: &Isometry3<f64>,
+        at: &Placed,
     ) -> Option<Contact> {
-        let h = TRACK_STEP;
-        // The neighbours by the angle-addition formulas: no sin_cos.
-        let (sh, ch) = h.sin_cos();
-        let depth = |c, s| self.depth_at(edge, c, s, pose).0;
-        let (l, c, r) = (
-            depth(c0 * ch + s0 * sh, s0 * ch - c0 * sh),
-            depth(c0, s0),
-            depth(c0 * ch - s0 * sh, s0 * ch + c0 * sh),
-        );
-        // The contact at the old angle, probed in full only when it is the answer.
-        let stay = || self.probe_at(edge, angle, c0, s0, pose);
-        let curvature = l - 2.0 * c + r;
-        if curvature < 0.0 {
-            let shift = 0.5 * h * (l - r) / curvature;
-            if shift.abs() <= 2.0 * h {
-                let v = self.probe(edge, wrap(angle + shift), pose);
-                return Some(if v.depth >= c { v } else { stay() });
+        let (mut best, mut slope, mut curvature) = self.probe_expanded(edge, angle, c0, s0, at);
+        for _ in 0..NEWTON_STEPS {
+            if curvature >= 0.0 {
+                // Flat (a face on a face): the point stays put. Otherwise not a peak.
+                let flat = (slope * TRACK_REACH).abs() < CONVERGED
+                    && curvature * TRACK_REACH * TRACK_REACH < CONVERGED;
+                if flat {
+                    return Some(best);
+                }
+                break;
             }
-        } else if curvature.abs() < 1e-15 {
-            return Some(stay()); // flat: a face on a face, the point stays put
+            let shift = -slope / curvature;
+            // The depth the step would gain, ½|d''|·shift², is negligible.
+            if -0.5 * curvature * shift * shift <= CONVERGED {
+                return Some(best);
+            }
+            let next = wrap(best.angle + shift);
+            if shift.abs() > TRACK_REACH || angle_gap(next, angle) > TRACK_REACH {
+                break;
+            }
+            // The new angle's cosine and sine by the angle-addition formulas.
+            let (sh, ch) = small_sin_cos(shift);
+            let (c, s) = best.unit;
+            let (v, s1, c1) = self.probe_expanded(edge, next, c * ch - s * sh, s * ch + c * sh, at);
+            if v.depth < best.depth {
+                break; // not converging: the bump is not the parabola it looks
+            }
+            (best, slope, curvature) = (v, s1, c1);
         }
         let found = self.refine(
             edge,
             angle - TRACK_WINDOW,
             angle + TRACK_WINDOW,
-            pose,
+            at,
             TRACK_ITERATIONS,
         );
         // The search ends within 3e-5 rad of a window edge it ran into.
@@ -388,31 +520,31 @@ impl ContactModel {
         edge: &EdgeCircle,
         mut a: f64,
         mut b: f64,
-        pose: &Isometry3<f64>,
+        at: &Placed,
         iterations: usize,
     ) -> Contact {
         const INV_PHI: f64 = 0.618_033_988_749_894_8;
         let mut x1 = b - INV_PHI * (b - a);
         let mut x2 = a + INV_PHI * (b - a);
-        let mut f1 = self.depth(edge, x1, pose);
-        let mut f2 = self.depth(edge, x2, pose);
+        let mut f1 = self.depth(edge, x1, at);
+        let mut f2 = self.depth(edge, x2, at);
         for _ in 0..iterations {
             if f1 > f2 {
                 b = x2;
                 x2 = x1;
                 f2 = f1;
                 x1 = b - INV_PHI * (b - a);
-                f1 = self.depth(edge, x1, pose);
+                f1 = self.depth(edge, x1, at);
             } else {
                 a = x1;
                 x1 = x2;
                 f1 = f2;
                 x2 = a + INV_PHI * (b - a);
-                f2 = self.depth(edge, x2, pose);
+                f2 = self.depth(edge, x2, at);
             }
         }
         let angle = wrap(0.5 * (a + b));
-        self.probe(edge, angle, pose)
+        self.probe(edge, angle, at)
     }
 }
 
@@ -429,6 +561,15 @@ fn merge_runs(found: &mut [Contact], step: f64, out: &mut Vec<Contact>) {
         return;
     }
     found.sort_by(|a, b| a.angle.total_cmp(&b.angle));
+    if let [a, b] = found {
+        // Two (a wedge's common case): one run, or two apart, as below.
+        if angle_gap(a.angle, b.angle) > 1.5 * step {
+            out.extend([*a, *b]);
+        } else {
+            out.push(if a.depth > b.depth { *a } else { *b });
+        }
+        return;
+    }
     // Start the runs after the largest gap, so a run across angle 0 stays whole.
     let gap_after = |i: usize| angle_gap(found[i].angle, found[(i + 1) % n].angle);
     let start = (0..n)
@@ -480,8 +621,110 @@ fn wrap(x: f64) -> f64 {
     }
 }
 
+/// `(sin x, cos x)` for |x| ≤ [`TRACK_REACH`] by their Taylor series, exact to
+/// rounding there (the first terms left out are x⁷/5040 and x⁸/40320).
+fn small_sin_cos(x: f64) -> (f64, f64) {
+    let x2 = x * x;
+    let sin = x * (1.0 - x2 / 6.0 * (1.0 - x2 / 20.0));
+    let cos = 1.0 - x2 / 2.0 * (1.0 - x2 / 12.0 * (1.0 - x2 / 30.0));
+    (sin, cos)
+}
+
 /// The smaller angle between two angles on a circle.
 pub fn angle_gap(a: f64, b: f64) -> f64 {
     let d = wrap(a - b);
     d.min(std::f64::consts::TAU - d)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::{Translation3, UnitQuaternion};
+    use rand::rngs::StdRng;
+    use rand::{Rng, SeedableRng};
+
+    /// The depth's derivatives along each edge against central differences of the
+    /// depth itself, at random poses of the peg around the entrance (contacts and
+    /// near misses, inside corners and off ends), where the depth is smooth at the
+    /// difference's scale (the two step sizes agree).
+    #[test]
+    fn the_depth_derivatives_along_an_edge_match_finite_differences() {
+        let model = ContactModel::new(Geometry::default());
+        let mut rng = StdRng::seed_from_u64(7);
+        let (mut checked, mut ridges) = (0, 0);
+        for _ in 0..4000 {
+            let tilt = UnitQuaternion::from_euler_angles(
+                rng.random_range(-0.06..0.06),
+                rng.random_range(-0.06..0.06),
+                rng.random_range(-3.2..3.2),
+            );
+            let tip = Translation3::new(
+                rng.random_range(-2.2e-3..2.2e-3),
+                rng.random_range(-2.2e-3..2.2e-3),
+                rng.random_range(-1.6e-3..0.3e-3),
+            );
+            let pose = Isometry3::from_parts(tip, tilt);
+            // At a random angle of each edge, and at every contact's deepest point
+            // (on a corner's ridge where an edge crosses the other body's edge).
+            let mut contacts = Vec::new();
+            model.contacts(&pose, &mut contacts);
+            let random = model
+                .edges
+                .iter()
+                .map(|e| (e, rng.random_range(0.0..std::f64::consts::TAU)));
+            let deepest = contacts.iter().filter_map(|c| {
+                let edge = model.edges.iter().find(|e| e.feature == c.feature)?;
+                Some((edge, c.angle))
+            });
+            for (edge, angle) in random.collect::<Vec<_>>().into_iter().chain(deepest) {
+                let at = Placed::new(edge, &pose);
+                let (s, c) = angle.sin_cos();
+                let (contact, first, second) = model.probe_expanded(edge, angle, c, s, &at);
+                if contact.depth < -50e-6 {
+                    continue; // far from both bodies: not where the contacts are followed
+                }
+                let f = |x: f64| model.depth(edge, x, &at);
+                let differences = |h: f64| {
+                    let (l, m, r) = (f(angle - h), f(angle), f(angle + h));
+                    ((r - l) / (2.0 * h), (l - 2.0 * m + r) / (h * h))
+                };
+                let (d1, d2) = differences(4e-6);
+                let (e1, e2) = differences(2e-6);
+                let smooth = (d1 - e1).abs() < 1e-9 + 1e-4 * e1.abs()
+                    && (d2 - e2).abs() < 1e-3 + 1e-3 * e2.abs();
+                if !smooth {
+                    continue;
+                }
+                checked += 1;
+                ridges += usize::from(second.abs() > 1.0);
+                assert!(
+                    (first - e1).abs() < 1e-9 + 1e-5 * e1.abs(),
+                    "{:?} at {angle}: d' {first} vs {e1}",
+                    edge.feature
+                );
+                assert!(
+                    (second - e2).abs() < 2e-3 + 1e-3 * e2.abs(),
+                    "{:?} at {angle}: d'' {second} vs {e2} (depth {})",
+                    edge.feature,
+                    contact.depth
+                );
+            }
+        }
+        println!("{checked} checked, {ridges} on ridges");
+        // Enough of each kind, the rounded corners' steep ridges among them.
+        assert!(
+            checked > 2000 && ridges > 20,
+            "{checked} checked, {ridges} on ridges"
+        );
+    }
+
+    #[test]
+    fn small_sin_cos_is_the_library_one_to_rounding() {
+        for i in -100..=100 {
+            let x = f64::from(i) * TRACK_REACH / 100.0;
+            let (s, c) = small_sin_cos(x);
+            let (s0, c0) = x.sin_cos();
+            assert!((s - s0).abs() <= 2e-17 && (c - c0).abs() <= 2.3e-16, "{x}");
+        }
+    }
 }

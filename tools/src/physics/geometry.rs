@@ -11,7 +11,7 @@
 //! z = −depth. Peg frame: origin at the centre of the peg's tip face, z up the peg
 //! (the tip frame of `shared::frames`).
 
-use nalgebra::{Vector2, Vector3};
+use nalgebra::{Matrix2, Vector2, Vector3};
 
 /// Peg and hole dimensions (m). Defaults: the paper's test bed.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -78,7 +78,7 @@ impl Geometry {
 pub struct Profile {
     points: Vec<Vector2<f64>>,
     /// Per segment: start, direction `b − a`, `1/|b − a|²`, and the unit right-hand
-    /// normal, precomputed for the hot loop of `nearest_faces`.
+    /// normal, precomputed for the hot loop of `two_nearest`.
     segments: Vec<Segment>,
 }
 
@@ -101,15 +101,8 @@ impl Segment {
 /// A segment's index and squared distance.
 type Candidate = (usize, f64);
 
-/// The nearest boundary point of a profile to a query, in 2-D.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Nearest {
-    /// Distance to the boundary (≥ 0).
-    pub distance: f64,
-    /// Unit direction from the boundary point to the query (the outward normal
-    /// where the query is outside), in (ρ, z).
-    pub direction: Vector2<f64>,
-}
+/// A function of (ρ, z) near a point: its value, gradient and Hessian.
+type Local = (f64, Vector2<f64>, Matrix2<f64>);
 
 impl Profile {
     fn new(points: &[[f64; 2]]) -> Self {
@@ -134,33 +127,24 @@ impl Profile {
         &self.points
     }
 
-    /// Distance from `q` to the polyline and the direction away from it.
-    pub fn nearest(&self, q: Vector2<f64>) -> Nearest {
-        self.nearest_faces(q).0
-    }
-
-    /// The nearest boundary segment, and the one next to it when `q` sits within
-    /// [`CORNER_ZONE`] of both (inside a corner, where the depth is their smooth
-    /// minimum: see [`smooth_min`]).
-    pub fn nearest_faces(&self, q: Vector2<f64>) -> (Nearest, Option<Nearest>) {
-        let (best, second) = self.two_nearest(q);
-        let nearest = |(i, d2): Candidate| {
-            let d = d2.sqrt();
+    /// The distance from `q` to segment `i` (`d2`: its square) to second order: value,
+    /// gradient (the unit direction from the segment's nearest point to `q`) and
+    /// Hessian, 0 off a face and `(I − u uᵀ)/d` off an end (the distance to a point).
+    fn distance_expansion(&self, q: Vector2<f64>, (i, d2): Candidate) -> Local {
+        let seg = &self.segments[i];
+        let d = d2.sqrt();
+        if d <= 1e-15 {
             // On the boundary itself, take the segment's normal (right-hand side).
-            let direction = if d > 1e-15 {
-                (q - self.segments[i].foot(q)) / d
-            } else {
-                self.segments[i].normal
-            };
-            Nearest {
-                distance: d,
-                direction,
-            }
+            return (d, seg.normal, Matrix2::zeros());
+        }
+        let u = (q - seg.foot(q)) / d;
+        let t = (q - seg.start).dot(&seg.along) * seg.inv_len2;
+        let hessian = if t > 0.0 && t < 1.0 {
+            Matrix2::zeros()
+        } else {
+            (Matrix2::identity() - u * u.transpose()) / d
         };
-        (
-            nearest(best),
-            in_corner_zone(best, second).then(|| nearest(second)),
-        )
+        (d, u, hessian)
     }
 
     /// The nearest and second-nearest segments by squared distance (square roots and
@@ -177,8 +161,7 @@ impl Profile {
         }
     }
 
-    /// The signed distance alone (negative `inside`), as [`hole_sdf`] and [`peg_sdf`]
-    /// give it, with the [`Region`] of the boundary it is measured to.
+    /// The signed distance alone (negative `inside`), as [`expansion`] gives it, with the [`Region`] of the boundary it is measured to.
     #[inline(always)] // the region is dead code where only the distance is used
     fn signed_distance(&self, q: Vector2<f64>, inside: bool) -> (f64, Region) {
         let (best, second) = self.two_nearest(q);
@@ -266,25 +249,6 @@ pub fn smooth_min(a: f64, b: f64) -> (f64, f64) {
     (a.min(b) - h * h * e / 4.0, weight)
 }
 
-/// Depth and outward gradient of the distance of a point inside a solid: the
-/// nearest face's, or inside a corner the smooth minimum's ([`CORNER_ROUNDING`]),
-/// whose gradient is shorter than 1 where the two faces share it.
-fn inside_gradient(
-    nearest: Nearest,
-    other: Option<Nearest>,
-    radial: &Vector3<f64>,
-) -> (f64, Vector3<f64>) {
-    let outward = |n: &Nearest| from_profile_direction(&-n.direction, radial);
-    let Some(other) = other else {
-        return (nearest.distance, outward(&nearest));
-    };
-    let (depth, weight) = smooth_min(nearest.distance, other.distance);
-    (
-        depth,
-        outward(&nearest) * weight + outward(&other) * (1.0 - weight),
-    )
-}
-
 /// A point in a body's own frame as (ρ, z), with the unit radial direction.
 pub fn to_profile_coords(p: &Vector3<f64>) -> (Vector2<f64>, Vector3<f64>) {
     let rho = profile_point(p).x;
@@ -304,20 +268,6 @@ fn profile_point(p: &Vector3<f64>) -> Vector2<f64> {
 /// A (ρ, z) direction turned back into 3-D at the given radial direction.
 pub fn from_profile_direction(d: &Vector2<f64>, radial: &Vector3<f64>) -> Vector3<f64> {
     radial * d.x + Vector3::z() * d.y
-}
-
-/// Signed distance to the hole's solid (negative inside the material) and its
-/// gradient, pointing out of the material (unit, but inside a corner; see
-/// [`CORNER_ROUNDING`]), for a world point.
-pub fn hole_sdf(geometry: &Geometry, hole: &Profile, p: &Vector3<f64>) -> (f64, Vector3<f64>) {
-    let (q, radial) = to_profile_coords(p);
-    let (n, other) = hole.nearest_faces(q);
-    if in_hole_air(geometry, q) {
-        (n.distance, from_profile_direction(&n.direction, &radial))
-    } else {
-        let (d, gradient) = inside_gradient(n, other, &radial);
-        (-d, gradient)
-    }
 }
 
 /// Air: above the hole's top face, or inside its cavity (under the chamfer or bore
@@ -346,7 +296,7 @@ pub enum Solid {
     Peg,
 }
 
-/// [`hole_sdf`]'s or [`peg_sdf`]'s signed distance alone, without the gradient (what
+/// [`expansion`]'s signed distance alone, without the gradient (what
 /// the contact searches compare), for `profile` bounding `solid`, with the region of
 /// the boundary it is measured to.
 #[inline(always)]
@@ -364,15 +314,60 @@ pub fn signed_distance(
     profile.signed_distance(q, inside)
 }
 
-/// Signed distance to the peg's solid (negative inside) and its outward gradient
-/// (as for [`hole_sdf`]), for a point in the peg frame.
-pub fn peg_sdf(geometry: &Geometry, peg: &Profile, p: &Vector3<f64>) -> (f64, Vector3<f64>) {
+/// The signed distance to `solid` (negative inside; bounded by `profile`) near the
+/// point `p` of its frame, to second order.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Expansion {
+    /// The signed distance, m.
+    pub value: f64,
+    /// Its gradient in 3-D, pointing out of the solid (unit, but inside a corner: see
+    /// [`CORNER_ROUNDING`]).
+    pub gradient: Vector3<f64>,
+    /// Its gradient and Hessian in (ρ, z), where the 3-D Hessian is the Hessian in
+    /// the (radial, z) plane plus `∂ρ/ρ` around the axis.
+    pub gradient_2d: Vector2<f64>,
+    pub hessian_2d: Matrix2<f64>,
+    /// The point's distance from the axis, and the unit radial direction there.
+    pub rho: f64,
+    pub radial: Vector3<f64>,
+}
+
+/// [`Expansion`] of the signed distance to `solid` at `p`: the nearest face's
+/// distance, or inside a corner the smooth minimum of the two faces' (whose Hessian
+/// has the term `−(∇a − ∇b)(∇a − ∇b)ᵀ/(2ε)` within [`CORNER_ROUNDING`] of the ridge).
+pub fn expansion(
+    geometry: &Geometry,
+    solid: Solid,
+    profile: &Profile,
+    p: &Vector3<f64>,
+) -> Expansion {
     let (q, radial) = to_profile_coords(p);
-    let (n, other) = peg.nearest_faces(q);
-    if in_peg(geometry, q) {
-        let (d, gradient) = inside_gradient(n, other, &radial);
-        (-d, gradient)
+    let inside = match solid {
+        Solid::Hole => !in_hole_air(geometry, q),
+        Solid::Peg => in_peg(geometry, q),
+    };
+    let (best, second) = profile.two_nearest(q);
+    let (distance, gradient, hessian) = if inside && in_corner_zone(best, second) {
+        let (da, ga, ha) = profile.distance_expansion(q, best);
+        let (db, gb, hb) = profile.distance_expansion(q, second);
+        let (d, w) = smooth_min(da, db);
+        let mut h = ha * w + hb * (1.0 - w);
+        if (da - db).abs() < CORNER_ROUNDING {
+            let dg = ga - gb;
+            h -= dg * dg.transpose() / (2.0 * CORNER_ROUNDING);
+        }
+        (d, ga * w + gb * (1.0 - w), h)
     } else {
-        (n.distance, from_profile_direction(&n.direction, &radial))
+        profile.distance_expansion(q, best)
+    };
+    let sign = if inside { -1.0 } else { 1.0 };
+    let gradient_2d = gradient * sign;
+    Expansion {
+        value: distance * sign,
+        gradient: from_profile_direction(&gradient_2d, &radial),
+        gradient_2d,
+        hessian_2d: hessian * sign,
+        rho: q.x,
+        radial,
     }
 }

@@ -5,9 +5,11 @@
 //! - [`sim`]: the peg as a rigid body held by the flange through the compliance of
 //!   grasp, sensor and robot; compliant Hunt–Crossley normal contact with Coulomb
 //!   stick/slip friction; the robot as a stiff, non-backdrivable position servo, or
-//! - [`arm`]: as a dynamic arm end under a torque-level Cartesian velocity PI.
+//! - [`arm`]: as a dynamic arm end under a torque-level Cartesian velocity PI;
+//! - [`rotation`]: the small rotations of one substep, fast.
 
 pub mod arm;
 pub mod contact;
 pub mod geometry;
+pub mod rotation;
 pub mod sim;

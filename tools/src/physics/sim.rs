@@ -19,11 +19,12 @@
 
 use std::collections::VecDeque;
 
-use nalgebra::{Isometry3, Matrix3, Point3, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Matrix3, Point3, Translation3, Vector3};
 
 use super::arm::{Arm, ArmState, VelocityPi};
 use super::contact::{Contact, ContactModel, Feature, Tracker, angle_gap};
 use super::geometry::Geometry;
+use super::rotation::{rotation_vector, turn};
 
 /// The peg's effective mass at its tip through rotation, `I / l²` with
 /// l = 30 mm: what limits the stable stiffness and damping of a contact there.
@@ -645,7 +646,7 @@ impl Cell {
     /// Position and rotation (axis-angle) of the mount relative to the peg's attachment.
     fn joint_error(&self) -> (Vector3<f64>, Vector3<f64>) {
         let e_p = self.servo.pose.translation.vector - self.attachment();
-        let e_r = (self.servo.pose.rotation * self.pose.rotation.inverse()).scaled_axis();
+        let e_r = rotation_vector(&(self.servo.pose.rotation * self.pose.rotation.inverse()));
         (e_p, e_r)
     }
 
@@ -827,7 +828,7 @@ impl Cell {
             self.link_load = (acceleration - gravity) * self.config.structure.link_mass;
         }
         let new_com = com + self.linear * dt;
-        let new_rot = UnitQuaternion::from_scaled_axis(self.angular * dt) * self.pose.rotation;
+        let new_rot = turn(self.angular * dt) * self.pose.rotation;
         let half = Vector3::new(0.0, 0.0, self.com_height);
         self.pose = Isometry3::from_parts(Translation3::from(new_com - new_rot * half), new_rot);
         if let Some(arm) = self.arm.as_mut() {
@@ -860,12 +861,12 @@ impl Cell {
         }
         let wn = std::f64::consts::TAU * self.config.servo.bandwidth_hz;
         let e_p = s.target.translation.vector - s.pose.translation.vector;
-        let e_r = (s.target.rotation * s.pose.rotation.inverse()).scaled_axis();
+        let e_r = rotation_vector(&(s.target.rotation * s.pose.rotation.inverse()));
         s.linear += (e_p * wn * wn - s.linear * 2.0 * wn) * dt;
         s.angular += (e_r * wn * wn - s.angular * 2.0 * wn) * dt;
         s.pose = Isometry3::from_parts(
             Translation3::from(s.pose.translation.vector + s.linear * dt),
-            UnitQuaternion::from_scaled_axis(s.angular * dt) * s.pose.rotation,
+            turn(s.angular * dt) * s.pose.rotation,
         );
     }
 }

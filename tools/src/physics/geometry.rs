@@ -161,7 +161,8 @@ impl Profile {
         }
     }
 
-    /// The signed distance alone (negative `inside`), as [`expansion`] gives it, with the [`Region`] of the boundary it is measured to.
+    /// The signed distance alone (negative `inside`), as [`expansion`] gives it, with
+    /// the [`Region`] of the boundary it is measured to.
     #[inline(always)] // the region is dead code where only the distance is used
     fn signed_distance(&self, q: Vector2<f64>, inside: bool) -> (f64, Region) {
         let (best, second) = self.two_nearest(q);

@@ -713,15 +713,20 @@ impl Cell {
             self.step_servo(dt);
         }
         let m = self.mass;
-        let com = self.com();
         let rot = self.pose.rotation.to_rotation_matrix();
         let r = rot.matrix();
+        // The centre of mass and the attachment on the peg's axis, by the matrix (as
+        // `com` and `attachment` give them, without two more quaternion rotations).
+        let (origin, axis) = (self.pose.translation.vector, r.column(2).into_owned());
+        let com = origin + axis * self.com_height;
+        let attachment = origin + axis * self.config.geometry.peg_length;
 
         // The joint: a spring-damper between the mount and the peg's sensor end,
         // diagonal in the peg frame.
         let j = self.joint;
-        let arm = self.attachment() - com;
-        let (e_p, e_r) = self.joint_error();
+        let arm = attachment - com;
+        let e_p = self.servo.pose.translation.vector - attachment;
+        let e_r = rotation_vector(&(self.servo.pose.rotation * self.pose.rotation.inverse()));
         let v_end = self.linear + self.angular.cross(&arm);
         let rt = r.transpose();
         let (e_p_local, v_local) = (rt * e_p, rt * (self.servo.linear - v_end));
@@ -776,17 +781,20 @@ impl Cell {
                 (p.stiffness * c.depth * c.slope * (1.0 + 1.5 * p.hunt_crossley * rate)).max(0.0);
             let v_t = v_point - c.normal * v_n;
             // The nearest unclaimed contact of the same edge carries its anchor over.
-            let carried = previous
-                .iter()
-                .enumerate()
-                .filter(|(i, o)| !claimed[*i] && o.contact.feature == c.feature)
-                .map(|(i, o)| (i, angle_gap(o.contact.angle, c.angle), o.anchor))
-                .filter(|(_, gap, _)| *gap < 0.3)
-                .min_by(|a, b| a.1.total_cmp(&b.1))
-                .map_or(Vector3::zeros(), |(i, _, anchor)| {
-                    claimed[i] = true;
-                    anchor
-                });
+            let mut nearest: Option<(usize, f64)> = None;
+            for (i, o) in previous.iter().enumerate() {
+                if claimed[i] || o.contact.feature != c.feature {
+                    continue;
+                }
+                let gap = angle_gap(o.contact.angle, c.angle);
+                if gap < 0.3 && nearest.is_none_or(|(_, g)| gap < g) {
+                    nearest = Some((i, gap));
+                }
+            }
+            let carried = nearest.map_or(Vector3::zeros(), |(i, _)| {
+                claimed[i] = true;
+                previous[i].anchor
+            });
             let mut anchor = carried - c.normal * carried.dot(&c.normal) + v_t * dt;
             // Light tangential damping (ratio 0.1 on the tip's effective mass, about
             // 20 g through the peg's rotation): enough to kill stick chatter, small

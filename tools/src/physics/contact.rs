@@ -355,8 +355,8 @@ impl ContactModel {
                 for &(angle, unit) in &tracker.near[k] {
                     match self.follow(edge, angle, unit, &at) {
                         // A new contact starts where the full search puts it, at the
-                        // bump's deepest point: the parabolic step's point short of it
-                        // would gain energy as later steps move it there.
+                        // bump's deepest point: the re-find's point, short of it, gained
+                        // energy as later steps moved it there (a Whitney drop, 1 %).
                         Some(c) if c.depth > 0.0 => scan = true,
                         Some(c) if c.depth > -MARGIN => still_near.push((c.angle, c.unit)),
                         Some(_) => lost = true,
@@ -463,10 +463,10 @@ impl ContactModel {
     /// window too: a rim lying nearly flat precesses faster than the window per
     /// substep, and the window's edge in its place would be a point short of the
     /// deepest, which the next substep's step towards the peak turns into energy from
-    /// nowhere (the chamfered peg's drop on a flat gained 5 % so). A point short of
-    /// the deepest gains energy so in any case: the search ends at the peak, never a
-    /// step before it. `unit`: the angle's `(cos, sin)`, as the contact's probe
-    /// computed them.
+    /// nowhere (the chamfered peg's drop on a flat gained 5 % so); a point left short
+    /// of the peak does the same, so the steps go on to the peak, not one step
+    /// towards it. `unit`: the angle's `(cos, sin)`, as the contact's probe computed
+    /// them.
     fn follow(
         &self,
         edge: &EdgeCircle,

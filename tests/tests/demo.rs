@@ -143,16 +143,8 @@ fn a_reduced_demo_runs_end_to_end_and_writes_its_report() {
             .expect("a model the cell can run");
         for (offset, tilt) in starts {
             let start = tools::trials::Misalignment { offset, tilt };
-            let t = tools::trials::run(
-                &gmr,
-                cell.physics,
-                cell.robot,
-                &start,
-                |_| {},
-                None,
-                Default::default(),
-            )
-            .expect("the cell starts");
+            let t = tools::calibration::trial(&gmr, &cell, &start, Default::default())
+                .expect("the cell starts");
             assert!(
                 t.report.outcome == host::controller::Outcome::Success && t.true_depth > 19.5e-3,
                 "{name} from {start:?}: {:?}, true depth {:.2} mm",

@@ -8,9 +8,9 @@
 //! controller. Target (issue 24): ≥ 50× on each.
 use std::time::Instant;
 
-use tools::calibration::Controller;
+use tools::calibration::{self, Controller};
 use tools::cell_file::VirtualCell;
-use tools::trials::{self, Misalignment};
+use tools::trials::Misalignment;
 
 /// The cases: name and start (tip offset m, tilt rad).
 fn cases() -> [(&'static str, Misalignment); 4] {
@@ -75,15 +75,7 @@ fn main() {
         let mut last = None;
         for _ in 0..4 {
             let t = Instant::now();
-            let run = trials::run(
-                &gmr,
-                cell.physics,
-                cell.robot,
-                &start,
-                |_| {},
-                None,
-                Default::default(),
-            );
+            let run = calibration::trial(&gmr, &cell, &start, Default::default());
             let wall = t.elapsed().as_secs_f64();
             match run {
                 Ok(trial) => {

@@ -19,7 +19,7 @@
 
 use std::collections::VecDeque;
 
-use nalgebra::{Isometry3, Matrix3, Point3, Translation3, Vector3};
+use nalgebra::{Isometry3, Matrix3, Translation3, Vector3};
 
 use super::arm::{Arm, ArmState, VelocityPi};
 use super::contact::{Contact, ContactModel, Feature, Tracker, angle_gap};
@@ -636,11 +636,24 @@ impl Cell {
     }
 
     fn com(&self) -> Vector3<f64> {
-        (self.pose * Point3::new(0.0, 0.0, self.com_height)).coords
+        self.on_axis(self.com_height)
     }
 
     fn attachment(&self) -> Vector3<f64> {
-        (self.pose * Point3::new(0.0, 0.0, self.config.geometry.peg_length)).coords
+        self.on_axis(self.config.geometry.peg_length)
+    }
+
+    /// The point of the peg's axis `height` above its tip, by the rotation matrix's
+    /// column (cheaper than a quaternion rotation of the point; the substep needs two).
+    fn on_axis(&self, height: f64) -> Vector3<f64> {
+        let axis = self
+            .pose
+            .rotation
+            .to_rotation_matrix()
+            .into_inner()
+            .column(2)
+            .into_owned();
+        self.pose.translation.vector + axis * height
     }
 
     /// Position and rotation (axis-angle) of the mount relative to the peg's attachment.
@@ -715,18 +728,13 @@ impl Cell {
         let m = self.mass;
         let rot = self.pose.rotation.to_rotation_matrix();
         let r = rot.matrix();
-        // The centre of mass and the attachment on the peg's axis, by the matrix (as
-        // `com` and `attachment` give them, without two more quaternion rotations).
-        let (origin, axis) = (self.pose.translation.vector, r.column(2).into_owned());
-        let com = origin + axis * self.com_height;
-        let attachment = origin + axis * self.config.geometry.peg_length;
+        let com = self.com();
 
         // The joint: a spring-damper between the mount and the peg's sensor end,
         // diagonal in the peg frame.
         let j = self.joint;
-        let arm = attachment - com;
-        let e_p = self.servo.pose.translation.vector - attachment;
-        let e_r = rotation_vector(&(self.servo.pose.rotation * self.pose.rotation.inverse()));
+        let arm = self.attachment() - com;
+        let (e_p, e_r) = self.joint_error();
         let v_end = self.linear + self.angular.cross(&arm);
         let rt = r.transpose();
         let (e_p_local, v_local) = (rt * e_p, rt * (self.servo.linear - v_end));

@@ -278,7 +278,11 @@ pub fn read_stream(
         };
         reader.push(&buf[..n], &mut on_message);
     };
-    reader.finish();
+    // At the slot limit the reader stopped reading, mid-frame as often as not (a board
+    // streams until it is told to stop): the rest of that frame was not read, not cut.
+    if !matches!(end, StreamEnd::SlotLimit) {
+        reader.finish();
+    }
     let mut report = reader.report().clone();
     report.end = end;
     report

@@ -85,6 +85,8 @@ fn the_reader_stops_at_the_slot_limit() {
     let report = read_stream(&mut source, ReadLimits { slots: Some(10) }, |_| {});
     assert_eq!(report.end, host::hdd::StreamEnd::SlotLimit);
     assert!(report.slots() >= 10 && report.slots() < 12, "{report:?}");
+    // The read stopped inside a frame (7-byte reads): not a truncated frame.
+    assert_eq!(report.rejected.total(), 0, "{report:?}");
 }
 
 struct ChunkedReader<'a>(&'a [u8], usize);

@@ -606,3 +606,23 @@ fn record_indices_whose_gaps_overflow_u64_are_counted_saturated() {
     assert_eq!(log.records.len(), 3);
     assert_eq!(log.report.lost_records, u64::MAX);
 }
+
+#[test]
+fn a_pose_on_the_command_line_is_read_as_written_and_bad_ones_are_refused() {
+    use host::record::parse_pose;
+    use nalgebra::Vector3;
+    // 90° about z, written with a quaternion of length 2: x goes to y.
+    let pose = parse_pose("0.01,-0.02,0.15, 1.4142136,0,0,1.4142136").expect("a pose");
+    assert!((pose.translation.vector - Vector3::new(0.01, -0.02, 0.15)).norm() < 1e-12);
+    assert!((pose.rotation * Vector3::x() - Vector3::y()).norm() < 1e-6);
+    for bad in [
+        "0,0,0.15,1,0,0",
+        "0,0,0.15,1,0,0,0,0",
+        "0,0,x,1,0,0,0",
+        "0,0,NaN,1,0,0,0",
+        "0,0,0.15,inf,0,0,0",
+        "0,0,0.15,0,0,0,0",
+    ] {
+        assert!(parse_pose(bad).is_err(), "{bad} accepted");
+    }
+}

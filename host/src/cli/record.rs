@@ -50,23 +50,10 @@ pub struct RecordArgs {
 }
 
 fn parse_placement(s: &str) -> Result<Placement, String> {
-    let v: Vec<f64> = s
-        .split(',')
-        .map(|f| f.trim().parse::<f64>().map_err(|e| format!("{f:?}: {e}")))
-        .collect::<Result<_, _>>()?;
-    let [x, y, z, w, qx, qy, qz] = v[..] else {
-        return Err("expected x,y,z,qw,qx,qy,qz".into());
-    };
-    let q = nalgebra::Quaternion::new(w, qx, qy, qz);
-    if q.norm() < 1e-9 {
-        return Err("the quaternion has no length".into());
-    }
-    let rotation = nalgebra::UnitQuaternion::from_quaternion(q)
-        .to_rotation_matrix()
-        .cast::<f32>();
-    let origin = nalgebra::Vector3::new(x, y, z).cast::<f32>();
+    let pose = host::record::parse_pose(s)?;
     Ok(Placement::from(&Transform::<MarkerBody, Tip>::new(
-        rotation, origin,
+        pose.rotation.to_rotation_matrix().cast::<f32>(),
+        pose.translation.vector.cast::<f32>(),
     )))
 }
 

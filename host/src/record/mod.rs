@@ -23,7 +23,7 @@ pub use log::{Damage, Durability, FrameFault, Log, LogError, LogWriter, ReadRepo
 pub use log::{parse_log, read_log};
 pub use raw::{RawError, clock_map, raw_demonstration};
 
-use nalgebra::{Matrix3, Rotation3, Vector3};
+use nalgebra::{Isometry3, Matrix3, Quaternion, Rotation3, Translation3, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
 use shared::frames::{Frame, Transform};
 use shared::link::{Gap, Sample};
@@ -93,6 +93,29 @@ impl<A: Frame, B: Frame> From<&Transform<A, B>> for Placement {
             origin: [t.origin.x, t.origin.y, t.origin.z],
         }
     }
+}
+
+/// A pose written as on the command line, `x,y,z,qw,qx,qy,qz` (m, a quaternion of any
+/// length but zero), e.g. `pegctl record --marker-to-tip`.
+pub fn parse_pose(s: &str) -> Result<Isometry3<f64>, String> {
+    let v: Vec<f64> = s
+        .split(',')
+        .map(|f| f.trim().parse::<f64>().map_err(|e| format!("{f:?}: {e}")))
+        .collect::<Result<_, _>>()?;
+    let [x, y, z, w, qx, qy, qz] = v[..] else {
+        return Err("expected x,y,z,qw,qx,qy,qz".into());
+    };
+    if !v.iter().all(|c| c.is_finite()) {
+        return Err("a number is not finite".into());
+    }
+    let q = Quaternion::new(w, qx, qy, qz);
+    if q.norm() < 1e-9 {
+        return Err("the quaternion has no length".into());
+    }
+    Ok(Isometry3::from_parts(
+        Translation3::new(x, y, z),
+        UnitQuaternion::from_quaternion(q),
+    ))
 }
 
 impl Placement {

@@ -1,6 +1,7 @@
 //! Helpers for the integration tests: raw UDP peers that speak the wire format directly, to
 //! play a misbehaving robot or client.
 
+pub mod deployment;
 pub mod run_cell;
 
 use std::net::{SocketAddr, UdpSocket};

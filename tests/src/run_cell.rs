@@ -144,6 +144,19 @@ pub fn config_text(cell: &VirtualCell) -> String {
     config_text_for(cell.server.local_addr(), &cell.home, cell.peg_length_mm)
 }
 
+/// `pegctl identify`'s `[identify]` table for these cells: the press on the top face
+/// 30 mm beside the hole, slow, and a 3 N step.
+pub const IDENTIFY: &str = "
+[identify]
+press_offset_mm = [30.0, 0.0]   # on the top face, beside the hole and its chamfer
+press_from_mm = 0.5
+press_speed_mm_s = 0.05
+max_overtravel_mm = 1.0
+force_limit_n = 10.0
+step_force_n = 3.0
+dwell_s = 0.4
+";
+
 /// The same for a robot at `address` whose flange starts at `home`, with a peg
 /// `peg_length_mm` long (a virtual cell in another process: `cellsim`).
 pub fn config_text_for(address: SocketAddr, home: &Isometry3<f64>, peg_length_mm: f64) -> String {

@@ -14,17 +14,6 @@ use tools::mini45::MEASURED_GAUGE_NOISE_COUNTS;
 use tools::physics::sim::{CellConfig, JointParams, ServoParams};
 use tools::virtual_fanuc::{Cycle, Phase};
 
-const IDENTIFY: &str = "
-[identify]
-press_offset_mm = [30.0, 0.0]   # on the top face, beside the hole and its chamfer
-press_from_mm = 0.5
-press_speed_mm_s = 0.05
-max_overtravel_mm = 1.0
-force_limit_n = 10.0
-step_force_n = 3.0
-dwell_s = 0.4
-";
-
 /// The axial stiffness the loop closes against, measured on the physics itself (not
 /// through the robot): the flange held still at two depths over the press point, the
 /// settled sensor force's difference over the depths'.
@@ -61,7 +50,7 @@ fn true_axial_stiffness(physics: CellConfig, home: &Isometry3<f64>, peg_length: 
 }
 
 fn config_for(cell: &VirtualCell, dir: &std::path::Path) -> RunConfig {
-    let text = run_cell::config_text(cell) + IDENTIFY;
+    let text = run_cell::config_text(cell) + run_cell::IDENTIFY;
     let path = dir.join("cell.toml");
     std::fs::write(&path, text).expect("written");
     RunConfig::load(&path).expect("the config is valid")
@@ -171,7 +160,7 @@ fn identify_refuses_a_start_pose_the_robot_is_not_at_and_a_file_without_identify
     let plain = config_for(&cell, &dir);
     let moved = run_cell::with_start_pose(&dir, &cell, 10.0);
     let path = dir.join("cell.toml");
-    let text = std::fs::read_to_string(&path).unwrap() + IDENTIFY;
+    let text = std::fs::read_to_string(&path).unwrap() + run_cell::IDENTIFY;
     std::fs::write(&path, text).unwrap();
     let moved = RunConfig {
         identify: RunConfig::load(&path).unwrap().identify,

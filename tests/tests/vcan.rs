@@ -19,7 +19,7 @@ use tools::mini45::{
     FaultPlan, InjectedFault, LoadSource, Mini45Config, VirtualMini45, serve, test_load,
 };
 
-const IFACE: &str = "vcan0";
+use integration::deployment::IFACE;
 /// Deadline per answer. Generous: under software emulation, on a host busy with other
 /// work, a thread wake-up has taken over 20 ms (one of 10,000 polls timed out at that
 /// deadline); a real Mini45 answers in well under one millisecond.
@@ -421,20 +421,6 @@ fn the_driver_reads_frames_injected_by_cansend() {
     let _ = watcher.join();
 }
 
-/// A binary the deployment test runs: `$var` (the VM runner copies them in and says
-/// where), else beside this test's own binary's folder (`target/debug`).
-fn binary(name: &str, var: &str) -> std::path::PathBuf {
-    if let Some(path) = std::env::var_os(var) {
-        return path.into();
-    }
-    let exe = std::env::current_exe().expect("the test binary's path");
-    let debug = exe
-        .parent()
-        .and_then(|deps| deps.parent())
-        .expect("target/debug");
-    debug.join(name)
-}
-
 /// What one `pegctl run` printed, and how it exited.
 struct RunOutput {
     success: bool,
@@ -443,7 +429,7 @@ struct RunOutput {
 }
 
 fn pegctl_run(config: &std::path::Path, trials: u32) -> RunOutput {
-    let out = Command::new(binary("pegctl", "PEGCTL"))
+    let out = Command::new(integration::deployment::binary("pegctl", "PEGCTL"))
         .args(["run", "--config"])
         .arg(config)
         .args(["--trials", &trials.to_string()])
@@ -494,82 +480,20 @@ fn latency_figures(stdout: &str) -> Option<[u64; 5]> {
 #[test]
 #[ignore = "needs vcan0: run by tools/vcan-tests.sh"]
 fn pegctl_run_against_cellsim_over_vcan_and_udp_in_real_time_quiet_and_loaded() {
-    use integration::run_cell::{config_text_for, damper};
+    use integration::deployment::{DEPTH, cell_file_text, start_cellsim};
+    use integration::run_cell::damper;
     let dir = std::env::temp_dir().join(format!("deployment-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).expect("temp dir");
-    // The shipped j519 cell on a compliant wrist (the in-process run tests' soft mount,
-    // 2 kN/m lateral, 20 kN/m axial, 300 N·m/rad) and no arm structure in series (its
-    // `[structure]` rigid), the cell this test was measured on.
-    let mut cell = String::new();
-    let mut table = "";
-    for line in include_str!("../../tools/cells/j519.toml").lines() {
-        if line.starts_with('[') {
-            table = if line.starts_with("[mount]") {
-                "mount"
-            } else if line.starts_with("[structure]") {
-                "structure"
-            } else {
-                ""
-            };
-        }
-        let key = line.split('=').next().unwrap_or("").trim();
-        cell += &match (table, key) {
-            ("mount", "lateral_n_m") => "lateral_n_m = 2000.0".to_string(),
-            ("mount", "axial_n_m") => "axial_n_m = 20000.0".to_string(),
-            ("mount", "tilt_nm_rad" | "twist_nm_rad") => format!("{key} = 300.0"),
-            ("structure", "lateral_n_m" | "axial_n_m" | "tilt_nm_rad" | "twist_nm_rad") => {
-                format!("{key} = inf")
-            }
-            ("structure", "link_mass_kg") => "link_mass_kg = 0.0".to_string(),
-            // The physics must keep up with wall time on an emulated CPU: the longest
-            // substep the cell file accepts.
-            (_, "substep_us") => "substep_us = 100.0".to_string(),
-            _ => line.to_string(),
-        };
-        cell.push('\n');
-    }
+    let cell = integration::deployment::cellsim_cell_text();
     let cell_path = dir.join("cellsim.toml");
     std::fs::write(&cell_path, cell).expect("written");
     let address: std::net::SocketAddr = "127.0.0.1:60015".parse().expect("an address");
-    // Under software emulation (qemu TCG, a CPU 10–50× slower than the cell PC's) the
-    // status-to-command latency reaches tens of ms a few times a minute: both ends
-    // buffer 6 commands (48 ms) instead of 3, and the file's [delay] says so (6 × 8 ms
-    // + the servo's 16 ms), with the feed slowed to 5 mm/s to stay inside it. (At 8,
-    // two catching-up commands beyond the robot's 10 overflowed its buffer.) The status
-    // deadline (500 ms), the sensor's (100 ms, and samples up to 100 ms old) are widened
-    // and the Mini45 polled every 4 ms: at 1 kHz its CAN round trips alone take an
-    // emulated CPU. A cell PC keeps the defaults.
-    const DEPTH: usize = 6;
-
     let home = tools::virtual_fanuc::VirtualFanuc::new(Default::default()).flange();
     host::model::ModelFile::new("deployment damper", vec![damper(2.0)])
         .save(&dir.join("model.json"))
         .expect("model written");
-    let config = |logs: &str| {
-        let text = config_text_for(address, &home, 60.0)
-            .replace("start_depth = 3", &format!("start_depth = {DEPTH}"))
-            .replace(
-                "transport_delay_ms = 40.0",
-                &format!("transport_delay_ms = {}", DEPTH * 8 + 16),
-            )
-            .replace("speed_mm_s = 8.0", "speed_mm_s = 5.0")
-            .replace(
-                "status_timeout_ms = 2000.0   # lock-step: a status comes once the physics has run",
-                "status_timeout_ms = 500.0   # qemu TCG",
-            )
-            .replace(
-                "interface = \"vcan-unused\"",
-                &format!("interface = \"{IFACE}\""),
-            )
-            .replace(
-                "timeout_us = 2000",
-                "timeout_us = 100000\npoll_period_us = 4000",
-            )
-            .replace("max_sample_age_ms = 5.0", "max_sample_age_ms = 100.0")
-            .replace("dir = \"trials\"", &format!("dir = \"{logs}\""));
-        text + "\n[realtime]\npriority = 80\nlock_memory = true\ncontrol_cpu = 0\npoller_cpu = 0\n"
-    };
+    let config = |logs: &str| cell_file_text(address, &home, logs, "model.json");
     let mut figures = Vec::new();
     let mut contacts = Vec::new();
     for (name, busy) in [("quiet", 0), ("loaded", 2)] {
@@ -659,19 +583,7 @@ fn pegctl_run_against_cellsim_over_vcan_and_udp_in_real_time_quiet_and_loaded() 
         // the commanded tip poses, processed as a demonstration's).
         for (n, line) in (1..).zip(&trials) {
             let log = dir.join(name).join(format!("trial-{n}.log"));
-            let read =
-                host::record::read_log(&log).unwrap_or_else(|e| panic!("{}: {e}", log.display()));
-            assert!(
-                read.report.is_clean(),
-                "{}: {}",
-                log.display(),
-                read.report.summary()
-            );
-            assert!(
-                matches!(read.records.last(), Some(host::record::Record::End { .. })),
-                "{} ends with its End record",
-                log.display()
-            );
+            integration::deployment::complete_log(&log);
             if line.contains(": success after") {
                 let law = integration::run_cell::law_in_contact(&log)
                     .unwrap_or_else(|e| panic!("{name} trial {n}: {e}"));
@@ -709,47 +621,4 @@ fn pegctl_run_against_cellsim_over_vcan_and_udp_in_real_time_quiet_and_loaded() 
         );
     }
     let _ = std::fs::remove_dir_all(&dir);
-}
-
-/// `cellsim` serving `cell` in real time on `address` with its Mini45 on vcan0, buffering
-/// `depth` commands, on CPU 1: started afresh (the robot at home, the peg at rest), killed
-/// when dropped however the test ends (its virtual Mini45 must not answer the next test).
-fn start_cellsim(cell: &std::path::Path, address: std::net::SocketAddr, depth: usize) -> Killed {
-    use integration::run_cell::APPROACH_MM;
-    let mut cellsim = Command::new(binary("cellsim", "CELLSIM"))
-        .args(["--start-depth", &depth.to_string(), "--cpu", "1"])
-        // Off the axis: the peg meets the hole's chamfer and the law must centre it.
-        .args(["--hole-offset-mm", "0.5", "0"])
-        .args(["--realtime-priority", "70"])
-        .args(["--clock", "real-time", "--can", IFACE])
-        .args([
-            "--approach-mm",
-            &APPROACH_MM.to_string(),
-            "--addr",
-            &address.to_string(),
-        ])
-        .arg("--cell")
-        .arg(cell)
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("cellsim starts");
-    let mut lines = BufReader::new(cellsim.stderr.take().expect("piped")).lines();
-    let ready = lines
-        .by_ref()
-        .map_while(Result::ok)
-        .inspect(|l| eprintln!("{l}"))
-        .any(|l| l.contains("virtual FANUC"));
-    assert!(ready, "cellsim did not start");
-    std::thread::spawn(move || lines.map_while(Result::ok).for_each(|l| eprintln!("{l}")));
-    Killed(cellsim)
-}
-
-/// A child process killed when dropped.
-struct Killed(Child);
-
-impl Drop for Killed {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
 }

@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
-# Runs the integration tests that need a real SocketCAN interface (tests/tests/vcan.rs)
-# on vcan0, with can-utils, `pegctl` and `cellsim` beside them:
+# Runs the integration tests that need a real SocketCAN interface (tests/tests/vcan.rs,
+# and the README's real-cell path, tests/tests/real_cell.rs) on vcan0, with can-utils,
+# `pegctl`, `cellsim` and `virtual-hdd` beside them:
 #   - directly, where the kernel has vcan (a developer's Linux box: `modprobe vcan`);
 #   - otherwise inside a throwaway qemu VM (software emulation, TCG) booting Debian's
 #     stock kernel, which has vcan, from an initramfs holding busybox, the four CAN
@@ -14,19 +15,31 @@ mkdir -p "$work"
 
 fail() { echo "!!! vcan tests NOT RUN: $*" >&2; exit 2; }
 
-# The test binary, built for this machine.
-bin=$(cargo test -p integration --test vcan --no-run --message-format=json 2>/dev/null |
-    python3 -c 'import json,sys
+# The test binaries, built for this machine: the CAN tests and the README's real-cell
+# path (tests/tests/real_cell.rs), which needs vcan0 for its Mini45.
+test_binary() {
+    cargo test -p integration --test "$1" --no-run --message-format=json 2>/dev/null |
+        python3 -c 'import json,sys
 for line in sys.stdin:
     m = json.loads(line)
-    if m.get("reason") == "compiler-artifact" and m["target"]["name"] == "vcan" and m.get("executable"):
-        print(m["executable"])') || true
-[ -n "$bin" ] && [ -x "$bin" ] || fail "could not build the vcan test binary"
-# The deployment test runs `pegctl run` against `cellsim` in separate processes, built
-# as they are deployed (release).
-cargo build --release -q -p host --bin pegctl -p tools --bin cellsim || fail "could not build pegctl and cellsim"
-export PEGCTL=$PWD/target/release/pegctl CELLSIM=$PWD/target/release/cellsim
-args=(--include-ignored --test-threads=1 --show-output)
+    if m.get("reason") == "compiler-artifact" and m["target"]["name"] == sys.argv[1] and m.get("executable"):
+        print(m["executable"])' "$1" || true
+}
+tests=(vcan real_cell)
+bins=()
+for t in "${tests[@]}"; do
+    b=$(test_binary "$t")
+    [ -n "$b" ] && [ -x "$b" ] || fail "could not build the $t test binary"
+    bins+=("$b")
+done
+# The deployment tests run `pegctl` against `cellsim` and `virtual-hdd` in separate
+# processes, built as they are deployed (release).
+cargo build --release -q -p host --bin pegctl -p tools --bin cellsim --bin virtual-hdd ||
+    fail "could not build pegctl, cellsim and virtual-hdd"
+export PEGCTL=$PWD/target/release/pegctl CELLSIM=$PWD/target/release/cellsim \
+    VIRTUAL_HDD=$PWD/target/release/virtual-hdd
+# Extra arguments go to both test binaries (e.g. a test name to run only it).
+args=(--include-ignored --test-threads=1 --show-output "$@")
 
 # 1. A kernel with vcan: run directly.
 have_vcan() { ip link show vcan0 >/dev/null 2>&1; }
@@ -36,7 +49,9 @@ fi
 if have_vcan; then
     for tool in cansend candump; do command -v $tool >/dev/null || fail "$tool missing (run tools/setup.sh)"; done
     echo "=== vcan tests on this kernel's vcan0"
-    exec "$bin" "${args[@]}"
+    status=0
+    for b in "${bins[@]}"; do "$b" "${args[@]}" || status=1; done
+    exit $status
 fi
 
 # 2. No CAN in this kernel: boot one that has it.
@@ -80,20 +95,24 @@ copy_with_libs() {
         mkdir -p "$root$(dirname "$lib")" && cp -L "$lib" "$root$lib"
     done
 }
-copy_with_libs "$bin" "$root/work/vcan-tests"
+for i in "${!tests[@]}"; do copy_with_libs "${bins[$i]}" "$root/work/test-${tests[$i]}"; done
 copy_with_libs "$PEGCTL" "$root/work/pegctl"
 copy_with_libs "$CELLSIM" "$root/work/cellsim"
+copy_with_libs "$VIRTUAL_HDD" "$root/work/virtual-hdd"
 for tool in cansend candump; do copy_with_libs "$(command -v $tool)" "$root/bin/$tool"; done
 cat > "$root/init" <<EOF
 #!/bin/busybox sh
 /bin/busybox --install -s /bin
 export PATH=/bin
 mount -t proc proc /proc; mount -t sysfs sys /sys; mount -t devtmpfs dev /dev
+mkdir -p /dev/pts && mount -t devpts -o ptmxmode=0666 devpts /dev/pts && ln -sf pts/ptmx /dev/ptmx
 for m in can-dev vcan can can-raw; do insmod /lib/modules/\$m.ko || echo "insmod \$m failed"; done
 ip link set lo up
 ip link add dev vcan0 type vcan && ip link set vcan0 up
-cd /work && PEGCTL=/work/pegctl CELLSIM=/work/cellsim ./vcan-tests ${args[*]}
-echo "VCAN-TESTS-EXIT=\$?"
+cd /work && export PEGCTL=/work/pegctl CELLSIM=/work/cellsim VIRTUAL_HDD=/work/virtual-hdd
+status=0
+for t in ${tests[*]}; do ./test-\$t ${args[*]} || status=1; done
+echo "VCAN-TESTS-EXIT=\$status"
 poweroff -f
 EOF
 chmod +x "$root/init"

@@ -170,6 +170,14 @@ fn the_readmes_real_cell_path_runs_as_written() {
         value(run, "--config"),
         "cap and run read one cell file"
     );
+    let learned = value(fit, "--out");
+    for (step, words) in [("model report", report), ("model cap", cap)] {
+        assert_eq!(
+            words.get(3).map(String::as_str),
+            Some(learned),
+            "{step} reads the model learn fit wrote"
+        );
+    }
     let address: std::net::SocketAddr = "127.0.0.1:60015".parse().expect("an address");
     let home = tools::virtual_fanuc::VirtualFanuc::new(Default::default()).flange();
     let capped = value(cap, "--out");
@@ -277,7 +285,7 @@ fn the_readmes_real_cell_path_runs_as_written() {
         .collect();
     let out = pegctl(&dir, &words);
     assert!(out.status.success(), "learn fit:\n{}", said(&out));
-    let model = dir.join(value(fit, "--out"));
+    let model = dir.join(learned);
     host::model::ModelFile::load(&model).unwrap_or_else(|e| panic!("{}: {e}", model.display()));
 
     // 3. Identify the cell's delay and axial stiffness, written into the cell file.

@@ -15,9 +15,9 @@ use nalgebra::{Isometry3, SMatrix};
 use shared::ati::Session;
 use shared::gmr::JointGaussian;
 use tools::cell::{Layout, PhysicsHook};
-use tools::mini45::{LoopbackBus, Mini45Config, SimClock, VirtualMini45};
+use tools::devices::virtual_fanuc::{Clock, Config, Server, VirtualFanuc};
+use tools::devices::virtual_mini45::{LoopbackBus, Mini45Config, SimClock, VirtualMini45};
 use tools::physics::sim::{CellConfig, JointParams};
-use tools::virtual_fanuc::{Clock, Config, Server, VirtualFanuc};
 
 /// The sensor 30 mm out from the flange, as in the example file.
 pub const SENSOR_MM: f64 = 30.0;

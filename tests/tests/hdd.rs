@@ -8,8 +8,8 @@ use std::time::Duration;
 
 use host::hdd::{ReadLimits, StreamEnd, StreamReport, open_device, read_stream, send_commands};
 use shared::link::{Command, Message};
-use tools::hdd::{Pty, ServeLimits, VirtualHdd, serve};
-use tools::mini45::{Mini45Config, VirtualMini45};
+use tools::devices::virtual_hdd::{Pty, ServeLimits, VirtualHdd, serve};
+use tools::devices::virtual_mini45::{Mini45Config, VirtualMini45};
 
 const SLOTS: u64 = 60_000; // 60 s at 1 kHz
 

@@ -10,9 +10,9 @@ use integration::run_cell::{self, APPROACH_MM, VirtualCell};
 use nalgebra::{Isometry3, Translation3};
 use rand::{Rng, SeedableRng};
 use tools::cell::PhysicsHook;
-use tools::mini45::MEASURED_GAUGE_NOISE_COUNTS;
+use tools::devices::virtual_fanuc::{Cycle, Phase};
+use tools::devices::virtual_mini45::MEASURED_GAUGE_NOISE_COUNTS;
 use tools::physics::sim::{CellConfig, JointParams, ServoParams};
-use tools::virtual_fanuc::{Cycle, Phase};
 
 /// The axial stiffness the loop closes against, measured on the physics itself (not
 /// through the robot): the flange held still at two depths over the press point, the

@@ -179,7 +179,7 @@ fn the_readmes_real_cell_path_runs_as_written() {
         );
     }
     let address: std::net::SocketAddr = "127.0.0.1:60015".parse().expect("an address");
-    let home = tools::virtual_fanuc::VirtualFanuc::new(Default::default()).flange();
+    let home = tools::devices::virtual_fanuc::VirtualFanuc::new(Default::default()).flange();
     let capped = value(cap, "--out");
     let cell_file = dir.join(config);
     std::fs::write(

@@ -8,8 +8,8 @@ use host::hdd::HddSource;
 use host::learn::kinematics::MarkerBody;
 use host::record::{Placement, PoseSource, Record, RecordOptions, read_log, record};
 use shared::frames::{Tip, Transform};
-use tools::hdd::{Pty, ServeLimits, VirtualHdd, serve};
-use tools::mini45::{Mini45Config, VirtualMini45};
+use tools::devices::virtual_hdd::{Pty, ServeLimits, VirtualHdd, serve};
+use tools::devices::virtual_mini45::{Mini45Config, VirtualMini45};
 
 const SLOTS: u64 = 3_000;
 

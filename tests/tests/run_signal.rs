@@ -11,7 +11,7 @@ use host::controller::interrupt;
 use host::controller::{Outcome, SampleSource, SensorFault, SensorSample, StopReason};
 use host::record::Record;
 use integration::run_cell::{cell_folder, damper, run_with, virtual_cell};
-use tools::virtual_fanuc::Phase;
+use tools::devices::virtual_fanuc::Phase;
 
 /// A sensor that raises SIGINT in this process when asked for its `at`-th sample.
 struct RaisesAt<'a, S> {

@@ -13,7 +13,7 @@ use host::stream_motion::wire::{
 use host::stream_motion::{Alarm, Client, ClientConfig, JointLimits, RobotFault, State, Target};
 use integration::{Peer, port_60015};
 use nalgebra::{Translation3, UnitQuaternion, Vector3};
-use tools::virtual_fanuc::{Clock, Config, Phase, Server, VirtualFanuc};
+use tools::devices::virtual_fanuc::{Clock, Config, Phase, Server, VirtualFanuc};
 
 const DT: f64 = 0.008;
 
@@ -476,8 +476,12 @@ fn fanuc_ucl_driver_streams_joint_trajectories_to_the_virtual_fanuc() {
             }
         });
     }
-    let server = Server::spawn(tools::virtual_fanuc::default_addr(), Clock::RealTime, robot)
-        .expect("bind 127.0.0.1:60015");
+    let server = Server::spawn(
+        tools::devices::virtual_fanuc::default_addr(),
+        Clock::RealTime,
+        robot,
+    )
+    .expect("bind 127.0.0.1:60015");
 
     let mut driver = StreamMotionDriver::new([127, 0, 0, 1], cfg.start_depth as u8, false);
     driver.connect(&[], &[]).expect("connect");

@@ -15,7 +15,7 @@ use std::time::{Duration, Instant};
 
 use shared::ati::session::SessionError;
 use shared::ati::{Opcode, Status};
-use tools::mini45::{
+use tools::devices::virtual_mini45::{
     FaultPlan, InjectedFault, LoadSource, Mini45Config, VirtualMini45, serve, test_load,
 };
 
@@ -489,7 +489,7 @@ fn pegctl_run_against_cellsim_over_vcan_and_udp_in_real_time_quiet_and_loaded() 
     let cell_path = dir.join("cellsim.toml");
     std::fs::write(&cell_path, cell).expect("written");
     let address: std::net::SocketAddr = "127.0.0.1:60015".parse().expect("an address");
-    let home = tools::virtual_fanuc::VirtualFanuc::new(Default::default()).flange();
+    let home = tools::devices::virtual_fanuc::VirtualFanuc::new(Default::default()).flange();
     host::model::ModelFile::new("deployment damper", vec![damper(2.0)])
         .save(&dir.join("model.json"))
         .expect("model written");

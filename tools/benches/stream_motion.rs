@@ -12,7 +12,7 @@ use host::stream_motion::profile::{Bounds, LinearMove};
 use host::stream_motion::wire;
 use host::stream_motion::{Client, ClientConfig, State, Target};
 use nalgebra::{Isometry3, Translation3};
-use tools::virtual_fanuc::{Clock, Config, Server, VirtualFanuc};
+use tools::devices::virtual_fanuc::{Clock, Config, Server, VirtualFanuc};
 
 const LOCK_STEP_CYCLES: usize = 20_000;
 const REAL_TIME_CYCLES: usize = 500;

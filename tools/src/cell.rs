@@ -8,16 +8,16 @@
 //! publishes the sensor's load in a [`SharedLoad`], which a [`VirtualMini45`] samples
 //! whenever it is polled. In lock-step this makes the whole cell deterministic.
 //!
-//! [`VirtualMini45`]: crate::mini45::VirtualMini45
+//! [`VirtualMini45`]: crate::devices::virtual_mini45::VirtualMini45
 
 use std::sync::{Arc, Mutex};
 
 use host::controller::{Motion, Reported, StopReason};
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 
-use crate::mini45::LoadSource;
+use crate::devices::virtual_fanuc::Cycle;
+use crate::devices::virtual_mini45::LoadSource;
 use crate::physics::sim::{Cell, CellConfig};
-use crate::virtual_fanuc::Cycle;
 
 /// Where things are: the hole in the robot's world frame, and the sensor origin on the
 /// flange.

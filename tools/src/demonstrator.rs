@@ -357,7 +357,7 @@ impl Default for Rig {
         Self {
             sensor_clock: (3.2, 25e-6),
             mocap_clock: (-1.7, -40e-6),
-            // A measured Mini45's (`crate::mini45::MEASURED_GAUGE_NOISE_COUNTS` through
+            // A measured Mini45's (`crate::devices::virtual_mini45::MEASURED_GAUGE_NOISE_COUNTS` through
             // the default calibration): 28 mN on F_x, F_y, 57 mN on F_z, 1.0 mN·m.
             wrench_noise: [0.028, 0.028, 0.057, 1.0e-3, 1.0e-3, 1.0e-3],
             marker_noise: 5e-6,

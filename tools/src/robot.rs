@@ -16,9 +16,9 @@ use std::time::Duration;
 use host::controller::{STREAM_MOTION_JERK, TORQUE_LEVEL_JERK};
 use host::loop_settings::ArmSettings;
 
+use crate::devices::virtual_fanuc::{self, START_MOVE_DOCUMENTED};
 use crate::physics::arm::VelocityPi;
 use crate::physics::sim::{ArmStructure, CellConfig, Drive, JointParams, ServoParams};
-use crate::virtual_fanuc::{self, START_MOVE_DOCUMENTED};
 
 /// The robot and the loop around it.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -241,7 +241,7 @@ impl RobotProfile {
             joint: JointParams::sensor_and_peg(&base.geometry),
             structure: lr_mate_structure(ARM_CALIBRATED.0, ARM_CALIBRATED.1),
             servo: self.servo().unwrap_or(base.servo),
-            gauge_noise_counts: crate::mini45::MEASURED_GAUGE_NOISE_COUNTS,
+            gauge_noise_counts: crate::devices::virtual_mini45::MEASURED_GAUGE_NOISE_COUNTS,
             ..base
         })
     }

@@ -21,10 +21,12 @@ use shared::ati::{Session, SessionError};
 use shared::gmr::CellGmr;
 
 use crate::cell::{ArmLink, Layout, PhysicsHook, SharedLoad, TipTwist};
-use crate::mini45::{LoopbackBus, Mini45Config, NoBusError, SimClock, VirtualMini45};
+use crate::devices::virtual_fanuc::{Clock, Server, Stats, VirtualFanuc};
+use crate::devices::virtual_mini45::{
+    LoopbackBus, Mini45Config, NoBusError, SimClock, VirtualMini45,
+};
 use crate::physics::sim::CellConfig;
 use crate::robot::{ProfileError, RobotProfile};
-use crate::virtual_fanuc::{Clock, Server, Stats, VirtualFanuc};
 
 /// The sensor origin's distance from the flange along the tool axis, m.
 pub const SENSOR_OFFSET: f64 = 0.03;

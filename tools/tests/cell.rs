@@ -3,9 +3,9 @@
 use nalgebra::Translation3;
 use shared::ati::Session;
 use tools::cell::{Layout, PhysicsHook};
-use tools::mini45::{LoopbackBus, Mini45Config, SimClock, VirtualMini45};
+use tools::devices::virtual_fanuc::{Config, Cycle, Phase, VirtualFanuc};
+use tools::devices::virtual_mini45::{LoopbackBus, Mini45Config, SimClock, VirtualMini45};
 use tools::physics::sim::{CellConfig, JointParams};
-use tools::virtual_fanuc::{Config, Cycle, Phase, VirtualFanuc};
 
 /// A streaming cycle `k` (8 ms each) commanding `flange`.
 fn cycle(k: u32, flange: nalgebra::Isometry3<f64>) -> Cycle {

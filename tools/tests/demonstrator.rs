@@ -252,8 +252,8 @@ fn the_rigs_wrench_noise_is_a_measured_mini45s() {
     // The rig restates, rounded, what a measured Mini45's gauge noise gives through the
     // calibration (`σ · √(Σ_j M_ij²) / counts`, as `tools/tests/mini45.rs` checks the
     // virtual sensor against): within 3 % on every channel.
-    let sensor = tools::mini45::Mini45Config::default();
-    let sigma = tools::mini45::MEASURED_GAUGE_NOISE_COUNTS;
+    let sensor = tools::devices::virtual_mini45::Mini45Config::default();
+    let sigma = tools::devices::virtual_mini45::MEASURED_GAUGE_NOISE_COUNTS;
     for (i, noise) in Rig::default().wrench_noise.into_iter().enumerate() {
         let per_unit = if i < 3 {
             sensor.counts_per_force

@@ -12,8 +12,10 @@ use shared::hdd::{
     BIAS_SAMPLES, CommandError, Effect, FAULT_AFTER_SLOTS, Indicator, Mode, Scheduler,
 };
 use shared::link::{Command, FrameReader, Gap, GapReason, LinkError, Message, Reading, Sample};
-use tools::hdd::VirtualHdd;
-use tools::mini45::{FaultPlan, InjectedFault, LoopbackBus, Mini45Config, SimClock, VirtualMini45};
+use tools::devices::virtual_hdd::VirtualHdd;
+use tools::devices::virtual_mini45::{
+    FaultPlan, InjectedFault, LoopbackBus, Mini45Config, SimClock, VirtualMini45,
+};
 
 const LOAD: [f64; 6] = [3.0, -2.0, 12.0, 0.1, -0.05, 0.02];
 

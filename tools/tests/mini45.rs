@@ -5,7 +5,7 @@
 use shared::ati::codec::FirmwareVersion;
 use shared::ati::session::{Clock, SessionError};
 use shared::ati::{Opcode, Session, Status};
-use tools::mini45::{
+use tools::devices::virtual_mini45::{
     FaultPlan, InjectedFault, LoopbackBus, Mini45Config, NoBusError, SimClock, VirtualMini45,
     test_load,
 };
@@ -164,7 +164,7 @@ fn firmware_3_7_reports_no_counts_and_the_driver_assumes_the_default() {
 /// Mini45's 57 mN on Fz.
 #[test]
 fn gauge_noise_reaches_each_channel_through_the_calibration() {
-    let sigma = tools::mini45::MEASURED_GAUGE_NOISE_COUNTS;
+    let sigma = tools::devices::virtual_mini45::MEASURED_GAUGE_NOISE_COUNTS;
     let config = Mini45Config {
         noise_counts: sigma,
         seed: 11,

@@ -7,9 +7,9 @@ use std::time::Duration;
 
 use clap::{Parser, ValueEnum};
 use tools::cell::{Layout, PhysicsHook};
-use tools::mini45::{Mini45Config, VirtualMini45, serve};
+use tools::devices::virtual_fanuc::{self, Clock, Config, Phase, Server, VirtualFanuc};
+use tools::devices::virtual_mini45::{Mini45Config, VirtualMini45, serve};
 use tools::physics::sim::CellConfig;
-use tools::virtual_fanuc::{self, Clock, Config, Phase, Server, VirtualFanuc};
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
 enum ClockMode {

@@ -4,7 +4,7 @@ use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 
 use clap::Parser;
-use tools::mini45::{Mini45Config, VirtualMini45, serve};
+use tools::devices::virtual_mini45::{Mini45Config, VirtualMini45, serve};
 
 #[derive(Parser)]
 #[command(about = "A virtual ATI Mini45 (F/T CAN OEM protocol) on a SocketCAN interface")]

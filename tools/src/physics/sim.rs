@@ -595,7 +595,7 @@ impl Cell {
     /// What the F/T sensor reads: the wrench the peg exerts on the flange side,
     /// i.e. the load from the environment (and gravity) on the peg, at the sensor
     /// origin, in the sensor (= peg) frame: `[F; M]`, N and N·m (f64 physics state, as
-    /// the virtual sensor takes it: `tools::mini45::LoadSource`).
+    /// the virtual sensor takes it: `tools::devices::virtual_mini45::LoadSource`).
     /// With an arm's link-side mass on the body, the sensor sits between it and the
     /// peg: it reads the chain's force less what the link mass takes (its weight and
     /// inertia; a point at the sensor origin, so no moment about it).

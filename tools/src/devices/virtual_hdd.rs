@@ -23,7 +23,7 @@ use shared::ati::{Session, SessionError};
 use shared::hdd::{CommandError, Effect, Mode, Scheduler};
 use shared::link::{FrameReader, LinkError, MAX_FRAME, Message, encode};
 
-use crate::mini45::{LoopbackBus, NoBusError, SimClock, VirtualMini45};
+use crate::devices::virtual_mini45::{LoopbackBus, NoBusError, SimClock, VirtualMini45};
 
 /// Deadline for each sensor answer, µs: well inside a 1 ms slot.
 pub const POLL_TIMEOUT_US: u64 = 600;

@@ -14,10 +14,10 @@ use host::model::ModelFile;
 use nalgebra::{Isometry3, SMatrix};
 use shared::ati::Session;
 use shared::gmr::JointGaussian;
-use tools::cell::{Layout, PhysicsHook};
+use tools::cell::physics::sim::{CellConfig, JointParams};
+use tools::cell::wiring::{Layout, PhysicsHook};
 use tools::devices::virtual_fanuc::{Clock, Config, Server, VirtualFanuc};
 use tools::devices::virtual_mini45::{LoopbackBus, Mini45Config, SimClock, VirtualMini45};
-use tools::physics::sim::{CellConfig, JointParams};
 
 /// The sensor 30 mm out from the flange, as in the example file.
 pub const SENSOR_MM: f64 = 30.0;

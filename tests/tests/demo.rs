@@ -129,7 +129,7 @@ fn a_reduced_demo_runs_end_to_end_and_writes_its_report() {
     // (capped) and with the constant admittance. A controller that fails every trial
     // passed the table's assertions above; it fails here (checked by hand: with
     // `Insertion::judge` asking for 1 m of depth, the first start jams).
-    let cell = tools::cell_file::VirtualCell::shipped("paper").expect("the shipped cell");
+    let cell = tools::cell::cell_file::VirtualCell::shipped("paper").expect("the shipped cell");
     let mm = 1e-3;
     let deg = 1f64.to_radians();
     let starts = [

@@ -13,8 +13,8 @@ use host::controller::Outcome;
 use host::stream_motion::wire::{
     Command, DataStyle, FromRobot, LimitKind, LimitRequest, Status, ToRobot,
 };
-use tools::physics::sim::{CellConfig, JointParams};
-use tools::robot::RobotProfile;
+use tools::cell::physics::sim::{CellConfig, JointParams};
+use tools::cell::robot::RobotProfile;
 use tools::trials::{self, CellTrial, Injection, Misalignment, SampleFilter};
 
 /// Stream Motion at 8 ms, the profile these trials were written for.

@@ -9,10 +9,10 @@ use host::identify::{self, IdentifyError};
 use integration::run_cell::{self, APPROACH_MM, VirtualCell};
 use nalgebra::{Isometry3, Translation3};
 use rand::{Rng, SeedableRng};
-use tools::cell::PhysicsHook;
+use tools::cell::physics::sim::{CellConfig, JointParams, ServoParams};
+use tools::cell::wiring::PhysicsHook;
 use tools::devices::virtual_fanuc::{Cycle, Phase};
 use tools::devices::virtual_mini45::MEASURED_GAUGE_NOISE_COUNTS;
-use tools::physics::sim::{CellConfig, JointParams, ServoParams};
 
 /// The axial stiffness the loop closes against, measured on the physics itself (not
 /// through the robot): the flange held still at two depths over the press point, the
@@ -67,7 +67,7 @@ fn identify_recovers_a_hidden_delay_and_stiffness_within_ten_percent() {
                 latency: rng.random_range(0.004..0.040),
                 bandwidth_hz: rng.random_range(12.0..40.0),
             },
-            contact: tools::physics::sim::ContactParams {
+            contact: tools::cell::physics::sim::ContactParams {
                 stiffness: 10f64.powf(rng.random_range(5.7..6.7)),
                 ..base.contact
             },

@@ -8,8 +8,8 @@ use host::stream_motion::RobotFault;
 use nalgebra::SMatrix;
 use shared::ati::SessionError;
 use shared::gmr::{CellGmr, JointGaussian};
-use tools::physics::sim::{CellConfig, JointParams};
-use tools::robot::RobotProfile;
+use tools::cell::physics::sim::{CellConfig, JointParams};
+use tools::cell::robot::RobotProfile;
 use tools::trials::{self, CellTrial, Injection, Misalignment, SampleFilter};
 
 /// Stream Motion at 8 ms, the profile these trials were written for.

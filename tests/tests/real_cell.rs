@@ -192,7 +192,7 @@ fn the_readmes_real_cell_path_runs_as_written() {
 
     // 1. Record each demonstration: the HDD's stream from the pty, the motion capture's
     // export of the same trial beside it.
-    let peg = tools::physics::geometry::Geometry::default().peg_length;
+    let peg = tools::cell::physics::geometry::Geometry::default().peg_length;
     let tip_below_sensor: f64 = value(record, "--tip-below-sensor")
         .parse()
         .expect("a number");

@@ -5,7 +5,7 @@
 use std::time::Instant;
 
 use nalgebra::{Isometry3, Translation3, UnitQuaternion};
-use tools::physics::sim::{Cell, CellConfig, JointParams};
+use tools::cell::physics::sim::{Cell, CellConfig, JointParams};
 
 fn insertion() -> (f64, f64, usize) {
     let config = CellConfig {

@@ -9,7 +9,7 @@
 use std::time::Instant;
 
 use tools::calibration::{self, Controller};
-use tools::cell_file::VirtualCell;
+use tools::cell::cell_file::VirtualCell;
 use tools::trials::Misalignment;
 
 /// The cases: name and start (tip offset m, tilt rad).

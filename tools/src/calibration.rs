@@ -9,8 +9,8 @@
 
 use shared::gmr::CellGmr;
 
-use crate::cell_file::VirtualCell;
-use crate::robot::lr_mate_structure;
+use crate::cell::cell_file::VirtualCell;
+use crate::cell::robot::lr_mate_structure;
 use crate::trials::{self, CellError, CellTrial, MisalignmentDraw};
 
 /// The window at the end of a trial its residuals are taken over, s: the regulated

@@ -20,10 +20,10 @@ use nalgebra::SMatrix;
 use shared::admittance::FeedLaw;
 use shared::gmr::{CellGmr, JointGaussian};
 
-use crate::cell_file::VirtualCell;
-use crate::physics::geometry::Geometry;
-use crate::physics::sim::CellConfig;
-use crate::robot::RobotProfile;
+use crate::cell::cell_file::VirtualCell;
+use crate::cell::physics::geometry::Geometry;
+use crate::cell::physics::sim::CellConfig;
+use crate::cell::robot::RobotProfile;
 use crate::teach::{Taught, TeachOptions, learn_options, teach};
 use crate::trials::{self, CellTrial, Summary, misalignment};
 
@@ -363,7 +363,11 @@ pub fn cell_loop(cell: &VirtualCell, gain_margin: f64) -> Result<LoopSettings, D
     let radius = physics.geometry.peg_diameter / 2.0;
     let tilt = series(chain.tilt, physics.contact.stiffness * radius * radius);
     let (transport, servo, arm) = match (cell.robot, cell.robot.fanuc()) {
-        (RobotProfile::Paper(arm), _) => (arm.period, None, Some(crate::robot::arm_settings(&arm))),
+        (RobotProfile::Paper(arm), _) => (
+            arm.period,
+            None,
+            Some(crate::cell::robot::arm_settings(&arm)),
+        ),
         (RobotProfile::J519 { cycle }, fanuc) => {
             let depth = fanuc.map_or(1, |f| f.start_depth) as f64;
             (

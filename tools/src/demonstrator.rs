@@ -29,9 +29,9 @@ use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 use shared::frames::{Sensor, Tip, Transform};
 
-use crate::physics::arm::VelocityPi;
-use crate::physics::geometry::Geometry;
-use crate::physics::sim::{Cell, CellConfig, Drive, JointParams};
+use crate::cell::physics::arm::VelocityPi;
+use crate::cell::physics::geometry::Geometry;
+use crate::cell::physics::sim::{Cell, CellConfig, Drive, JointParams};
 
 /// The demonstrator's hidden skill: the intended tip twist as a function of the
 /// contact state the person perceives. On the chamfer (the tip not yet past the

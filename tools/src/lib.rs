@@ -4,12 +4,9 @@
 
 pub mod calibration;
 pub mod cell;
-pub mod cell_file;
 pub mod demo;
 pub mod demonstrator;
 pub mod devices;
-pub mod physics;
-pub mod robot;
 pub mod teach;
 pub mod tilt;
 pub mod trials;

@@ -39,11 +39,11 @@ use std::rc::Rc;
 
 use nalgebra::{Isometry3, Translation3, Vector3};
 
-use crate::cell::{ArmLink, Layout, PhysicsHook, TipTwist};
-use crate::cell_file::VirtualCell;
-use crate::physics::contact::Feature;
-use crate::physics::geometry::Geometry;
-use crate::physics::sim::Cell;
+use crate::cell::cell_file::VirtualCell;
+use crate::cell::physics::contact::Feature;
+use crate::cell::physics::geometry::Geometry;
+use crate::cell::physics::sim::Cell;
+use crate::cell::wiring::{ArmLink, Layout, PhysicsHook, TipTwist};
 use crate::trials::{self, APPROACH, Misalignment, SENSOR_OFFSET};
 
 /// How far below the bore's entrance edge (the hole's chamfer's lower rim) the peg's
@@ -258,10 +258,10 @@ pub const RIGHTING_GAIN: f64 = 5.0;
 /// robot without one).
 pub fn critical_gain(cell: &VirtualCell) -> Option<f64> {
     match cell.robot {
-        crate::robot::RobotProfile::Paper(arm) => {
+        crate::cell::robot::RobotProfile::Paper(arm) => {
             (arm.kp.1 > 0.0).then(|| arm.kp.1 / (4.0 * arm.inertia))
         }
-        crate::robot::RobotProfile::J519 { .. } => None,
+        crate::cell::robot::RobotProfile::J519 { .. } => None,
     }
 }
 
@@ -276,7 +276,7 @@ pub fn righting_response(
     duration: f64,
 ) -> Option<Vec<(f64, f64)>> {
     use host::controller::Motion;
-    crate::robot::RobotProfile::fanuc(&cell.robot)
+    crate::cell::robot::RobotProfile::fanuc(&cell.robot)
         .is_none()
         .then_some(())?;
     let physics = cell.robot.apply(cell.physics);
@@ -399,7 +399,7 @@ mod tests {
         // The paper's peg (1 mm chamfer): its chamfer's upper rim on the left wall, the
         // depth at which the hole's entrance edge first touches the peg, by bisection on
         // the contact model as tests/whitney.rs does for the sharp peg.
-        use crate::physics::contact::ContactModel;
+        use crate::cell::physics::contact::ContactModel;
         use nalgebra::UnitQuaternion;
         let g = paper();
         let model = ContactModel::new(g);

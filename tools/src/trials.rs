@@ -3,7 +3,7 @@
 //! and reads the virtual Mini45 through the CAN driver on an in-process bus; the
 //! physics follows the flange (the `j519` profile), or, on the `paper` profile, the
 //! physics' own arm under a torque-level velocity PI takes the controller's setpoints
-//! every 1 ms (`crate::robot`). One trial per call, reproducible from its inputs.
+//! every 1 ms (`crate::cell::robot`). One trial per call, reproducible from its inputs.
 
 use std::net::SocketAddr;
 use std::path::Path;
@@ -20,13 +20,13 @@ use rand::{Rng, SeedableRng};
 use shared::ati::{Session, SessionError};
 use shared::gmr::CellGmr;
 
-use crate::cell::{ArmLink, Layout, PhysicsHook, SharedLoad, TipTwist};
+use crate::cell::physics::sim::CellConfig;
+use crate::cell::robot::{ProfileError, RobotProfile};
+use crate::cell::wiring::{ArmLink, Layout, PhysicsHook, SharedLoad, TipTwist};
 use crate::devices::virtual_fanuc::{Clock, Server, Stats, VirtualFanuc};
 use crate::devices::virtual_mini45::{
     LoopbackBus, Mini45Config, NoBusError, SimClock, VirtualMini45,
 };
-use crate::physics::sim::CellConfig;
-use crate::robot::{ProfileError, RobotProfile};
 
 /// The sensor origin's distance from the flange along the tool axis, m.
 pub const SENSOR_OFFSET: f64 = 0.03;

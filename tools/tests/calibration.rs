@@ -7,9 +7,11 @@
 //! skill in it (`tools::calibration::Controller::DamperAtCap`).
 #![allow(clippy::unwrap_used, clippy::expect_used)] // a test fails by panicking
 use tools::calibration::{self, Controller, PAPER};
-use tools::cell_file::VirtualCell;
+use tools::cell::cell_file::VirtualCell;
+use tools::cell::robot::{
+    ARM_CALIBRATED, ARM_DAMPING_RANGE, ARM_STIFFNESS_RANGE, lr_mate_structure,
+};
 use tools::demo::{DEPTH_TOLERANCE, INSERTION_DEPTH};
-use tools::robot::{ARM_CALIBRATED, ARM_DAMPING_RANGE, ARM_STIFFNESS_RANGE, lr_mate_structure};
 
 #[test]
 fn the_paper_cell_is_consistent_with_figs_12_13_at_the_papers_feed() {

@@ -2,10 +2,10 @@
 //! the virtual Mini45 reads the physics, through the shared driver.
 use nalgebra::Translation3;
 use shared::ati::Session;
-use tools::cell::{Layout, PhysicsHook};
+use tools::cell::physics::sim::{CellConfig, JointParams};
+use tools::cell::wiring::{Layout, PhysicsHook};
 use tools::devices::virtual_fanuc::{Config, Cycle, Phase, VirtualFanuc};
 use tools::devices::virtual_mini45::{LoopbackBus, Mini45Config, SimClock, VirtualMini45};
-use tools::physics::sim::{CellConfig, JointParams};
 
 /// A streaming cycle `k` (8 ms each) commanding `flange`.
 fn cycle(k: u32, flange: nalgebra::Isometry3<f64>) -> Cycle {
@@ -119,7 +119,7 @@ fn a_diverged_state_reads_as_a_non_finite_wrench_not_a_panic() {
     // A velocity loop too stiff for its arm (K_P T / M > 2 at a 1 ms hold) blows the
     // state up; the contact search then meets NaN positions.
     use nalgebra::{Isometry3, Vector3};
-    use tools::physics::sim::Cell;
+    use tools::cell::physics::sim::Cell;
     let config = CellConfig::default();
     let length = config.geometry.peg_length;
     let mut cell = Cell::new(

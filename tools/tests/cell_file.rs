@@ -5,13 +5,13 @@ use std::time::Duration;
 
 use rand::SeedableRng;
 use rand::rngs::StdRng;
-use tools::cell_file::{SHIPPED, VirtualCell};
-use tools::demo::{CONDITIONS, capture_range};
-use tools::physics::geometry::Geometry;
-use tools::physics::sim::{ArmStructure, JointParams};
-use tools::robot::{
+use tools::cell::cell_file::{SHIPPED, VirtualCell};
+use tools::cell::physics::geometry::Geometry;
+use tools::cell::physics::sim::{ArmStructure, JointParams};
+use tools::cell::robot::{
     ARM_CALIBRATED, ARM_DAMPING_RANGE, ARM_STIFFNESS_RANGE, RobotProfile, lr_mate_structure,
 };
+use tools::demo::{CONDITIONS, capture_range};
 use tools::trials::{Misalignment, MisalignmentDraw, misalignment};
 
 const J519: &str = include_str!("../cells/j519.toml");

@@ -25,10 +25,10 @@ use host::delay_check::{
 };
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use shared::admittance::FeedLaw;
-use tools::cell_file::VirtualCell;
+use tools::cell::cell_file::VirtualCell;
+use tools::cell::physics::sim::{ArmStructure, Cell, CellConfig, JointParams};
+use tools::cell::robot::RobotProfile;
 use tools::demo::cell_loop;
-use tools::physics::sim::{ArmStructure, Cell, CellConfig, JointParams};
-use tools::robot::RobotProfile;
 
 const CYCLE: f64 = 8e-3;
 
@@ -198,7 +198,7 @@ fn the_derived_feed_meets_the_top_face_under_the_force_limit_and_the_papers_trip
 /// The resisting axial force (N) each 1 ms cycle under the feed law alone on the
 /// `paper` profile (the arm under its velocity PI, behind `structure` and the sensor–peg
 /// chain), the tip starting `gap` m above the flat top face, the peg tilted by `tilt`
-/// rad: as `tools::cell`'s arm link drives it, each cycle the wrench of the last one sets
+/// rad: as `tools::cell::wiring`'s arm link drives it, each cycle the wrench of the last one sets
 /// the velocity reference for this one.
 fn paper_feed_run(
     structure: ArmStructure,

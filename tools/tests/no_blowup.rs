@@ -5,9 +5,9 @@
 //! ones recorded just before a blow-up (docs/physics.md, "Blow-ups in corner and
 //! wedge contacts").
 use nalgebra::{Isometry3, Point3, Quaternion, Translation3, UnitQuaternion, Vector3};
-use tools::physics::contact::ContactModel;
-use tools::physics::geometry::Geometry;
-use tools::physics::sim::{Cell, CellConfig, JointParams};
+use tools::cell::physics::contact::ContactModel;
+use tools::cell::physics::geometry::Geometry;
+use tools::cell::physics::sim::{Cell, CellConfig, JointParams};
 
 fn pose(t: [f64; 3], q: [f64; 4]) -> Isometry3<f64> {
     Isometry3::from_parts(

@@ -6,10 +6,10 @@ use std::time::Duration;
 
 use host::controller::Outcome;
 use nalgebra::{Isometry3, Vector3};
+use tools::cell::physics::arm::VelocityPi;
+use tools::cell::physics::sim::{ArmStructure, Cell, CellConfig, Drive, JointParams};
+use tools::cell::robot::{ProfileError, RobotProfile};
 use tools::demo::feed_only;
-use tools::physics::arm::VelocityPi;
-use tools::physics::sim::{ArmStructure, Cell, CellConfig, Drive, JointParams};
-use tools::robot::{ProfileError, RobotProfile};
 use tools::trials::{self, CellError, CellTrial, Misalignment};
 
 const ALIGNED: Misalignment = Misalignment {

@@ -24,7 +24,7 @@ use host::model::ModelFile;
 use serde_json::{Value, json};
 use shared::gmr::CellGmr;
 use tools::calibration::Controller;
-use tools::cell_file::VirtualCell;
+use tools::cell::cell_file::VirtualCell;
 use tools::demo::{CONDITIONS, feed_only};
 use tools::trials::{self, CellTrial, MisalignmentDraw, misalignment};
 

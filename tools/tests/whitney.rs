@@ -2,9 +2,9 @@
 //! conservation laws. Tolerances are stated with their reasons at each assertion.
 #![allow(clippy::expect_used)] // a test fails by panicking
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
-use tools::physics::contact::{ContactModel, Feature};
-use tools::physics::geometry::Geometry;
-use tools::physics::sim::{Cell, CellConfig, JointParams};
+use tools::cell::physics::contact::{ContactModel, Feature};
+use tools::cell::physics::geometry::Geometry;
+use tools::cell::physics::sim::{Cell, CellConfig, JointParams};
 use tools::tilt::{two_point_insertion, whitney};
 
 /// The peg's tip frame tilted by `theta` about y (its top leans towards +x), tip centre at (x, 0, z).

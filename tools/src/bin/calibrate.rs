@@ -6,9 +6,9 @@ use std::process::ExitCode;
 
 use clap::Parser;
 use tools::calibration::{self, PAPER};
-use tools::cell_file::VirtualCell;
+use tools::cell::cell_file::VirtualCell;
+use tools::cell::robot::{ARM_DAMPING_RANGE, ARM_STIFFNESS_RANGE};
 use tools::demo::{DEPTH_TOLERANCE, INSERTION_DEPTH, feed_only};
-use tools::robot::{ARM_DAMPING_RANGE, ARM_STIFFNESS_RANGE};
 
 #[derive(Parser)]
 #[command(about = "Calibrate the arm's stiffness and damping on the paper's Figs. 12-13")]
@@ -111,7 +111,8 @@ fn main() -> ExitCode {
         };
         for p in &points {
             let mut at = cell;
-            at.physics.structure = tools::robot::lr_mate_structure(p.stiffness, p.damping_ratio);
+            at.physics.structure =
+                tools::cell::robot::lr_mate_structure(p.stiffness, p.damping_ratio);
             let (linear, angular) = calibration::cap(&at)?;
             println!(
                 "  the check's cap here: lateral {:.3} mm/s/N, tilt {:.2} °/s/N·m",

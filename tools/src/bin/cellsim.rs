@@ -6,10 +6,10 @@ use std::net::SocketAddr;
 use std::time::Duration;
 
 use clap::{Parser, ValueEnum};
-use tools::cell::{Layout, PhysicsHook};
+use tools::cell::physics::sim::CellConfig;
+use tools::cell::wiring::{Layout, PhysicsHook};
 use tools::devices::virtual_fanuc::{self, Clock, Config, Phase, Server, VirtualFanuc};
 use tools::devices::virtual_mini45::{Mini45Config, VirtualMini45, serve};
-use tools::physics::sim::CellConfig;
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
 enum ClockMode {
@@ -80,9 +80,10 @@ fn main() -> std::io::Result<()> {
     }
     let (physics, cycle) = match &args.cell {
         Some(path) => {
-            let cell = tools::cell_file::VirtualCell::load(path).map_err(std::io::Error::other)?;
+            let cell =
+                tools::cell::cell_file::VirtualCell::load(path).map_err(std::io::Error::other)?;
             match cell.robot {
-                tools::robot::RobotProfile::J519 { cycle } => (cell.physics, cycle),
+                tools::cell::robot::RobotProfile::J519 { cycle } => (cell.physics, cycle),
                 _ => {
                     return Err(std::io::Error::other(format!(
                         "{}: cellsim serves Stream Motion: the cell's [robot] must be j519",

@@ -6,8 +6,8 @@ use std::path::PathBuf;
 use clap::Parser;
 use host::plot::{Series, panels};
 use nalgebra::{Isometry3, Translation3, UnitQuaternion};
+use tools::cell::physics::sim::{Cell, CellConfig};
 use tools::demonstrator::{Expert, Rig, Variability, demonstrate};
-use tools::physics::sim::{Cell, CellConfig};
 
 #[derive(Parser)]
 #[command(about = "Render the virtual cell's force/torque figures")]
@@ -135,7 +135,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let contacts: Vec<&str> = cell
         .contacts()
         .iter()
-        .map(|c| tools::physics::sim::feature_name(c.contact.feature))
+        .map(|c| tools::cell::physics::sim::feature_name(c.contact.feature))
         .collect();
     println!(
         "{}: stopped at {:?} s with the tip {:.3} mm deep, contacts at the end: {contacts:?}",

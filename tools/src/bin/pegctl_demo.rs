@@ -6,9 +6,9 @@ use std::process::ExitCode;
 use std::time::Duration;
 
 use clap::{Parser, ValueEnum};
-use tools::cell_file::VirtualCell;
+use tools::cell::cell_file::VirtualCell;
+use tools::cell::robot::RobotProfile;
 use tools::demo::{DemoOptions, TaskOverrides, run};
-use tools::robot::RobotProfile;
 use tools::trials::MisalignmentDraw;
 
 #[derive(Parser)]

@@ -7,7 +7,7 @@
 use std::process::ExitCode;
 
 use clap::Parser;
-use tools::cell_file::VirtualCell;
+use tools::cell::cell_file::VirtualCell;
 use tools::demo::{DEPTH_TOLERANCE, INSERTION_DEPTH};
 use tools::tilt::{self, Oracle, TiltRun};
 use tools::trials::{self, CONDITIONS, MisalignmentDraw};
@@ -54,7 +54,7 @@ fn run_text(r: &TiltRun) -> String {
 }
 
 fn contacts_text(r: &TiltRun) -> String {
-    use tools::physics::contact::Feature;
+    use tools::cell::physics::contact::Feature;
     let name = |f: &Feature| match f {
         Feature::PegTipRim => "tip rim",
         Feature::PegChamferRim => "chamfer rim",
@@ -157,8 +157,8 @@ fn main() -> ExitCode {
                 "Oracle: ω = −g·τ, g = {gain:.2} /s (critically damped on the arm's rotational velocity loop, J/K_P = {:.0} ms). \
                  Alone, 1° about y in free air: {:.3}° at 0.2 s, {:.3}° at 0.5 s, {:.4}° at 1 s, under 0.1° from {under:.3} s, most past upright {swing:.4}°.\n",
                 match cell.robot {
-                    tools::robot::RobotProfile::Paper(arm) => arm.inertia / arm.kp.1 * 1e3,
-                    tools::robot::RobotProfile::J519 { .. } => f64::NAN,
+                    tools::cell::robot::RobotProfile::Paper(arm) => arm.inertia / arm.kp.1 * 1e3,
+                    tools::cell::robot::RobotProfile::J519 { .. } => f64::NAN,
                 },
                 at(0.2),
                 at(0.5),

@@ -12,10 +12,10 @@ use std::sync::atomic::AtomicBool;
 
 use clap::Parser;
 use nalgebra::{Isometry3, UnitQuaternion};
+use tools::cell::physics::geometry::Geometry;
 use tools::demonstrator::{Expert, Rig, RigRecording, Variability, demonstrate};
 use tools::devices::virtual_hdd::{Pty, ServeLimits, VirtualHdd, serve};
 use tools::devices::virtual_mini45::{LoadSource, Mini45Config, VirtualMini45};
-use tools::physics::geometry::Geometry;
 
 #[derive(Parser)]
 #[command(

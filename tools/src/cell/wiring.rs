@@ -15,9 +15,9 @@ use std::sync::{Arc, Mutex};
 use host::controller::{Motion, Reported, StopReason};
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 
+use crate::cell::physics::sim::{Cell, CellConfig};
 use crate::devices::virtual_fanuc::Cycle;
 use crate::devices::virtual_mini45::LoadSource;
-use crate::physics::sim::{Cell, CellConfig};
 
 /// Where things are: the hole in the robot's world frame, and the sensor origin on the
 /// flange.
@@ -158,7 +158,7 @@ impl PhysicsHook {
 }
 
 /// The `paper` profile's transport: the controller's flange setpoints become the velocity
-/// reference of the physics' arm ([`crate::physics::sim::Drive::VelocityPi`]), one cycle
+/// reference of the physics' arm ([`crate::cell::physics::sim::Drive::VelocityPi`]), one cycle
 /// at a time, in lock-step with the controller (no Stream Motion).
 ///
 /// Each cycle the setpoint `x_c,k+1` (the flange pose the controller integrated from its

@@ -16,7 +16,7 @@ use super::rotation::{rotation_vector, turn};
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 
 /// The arm's dynamics and its velocity PI (see the module docs). Every value is the
-/// caller's: `tools::robot::paper_arm` documents where the cell's come from.
+/// caller's: `tools::cell::robot::paper_arm` documents where the cell's come from.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct VelocityPi {
     /// Effective Cartesian mass of the arm end, kg.

@@ -15,18 +15,20 @@ use std::time::Duration;
 use host::controller::config::ConfigFileError;
 use serde::Deserialize;
 
-use crate::physics::arm::VelocityPi;
-use crate::physics::geometry::Geometry;
-use crate::physics::sim::{ArmStructure, CellConfig, ContactParams, JointParams, ServoParams};
-use crate::robot::RobotProfile;
+use crate::cell::physics::arm::VelocityPi;
+use crate::cell::physics::geometry::Geometry;
+use crate::cell::physics::sim::{
+    ArmStructure, CellConfig, ContactParams, JointParams, ServoParams,
+};
+use crate::cell::robot::RobotProfile;
 use crate::trials::MisalignmentDraw;
 use crate::trials::{CONDITIONS, Condition};
 
 /// The shipped cell files, by the `--robot` name that picks them.
 pub const SHIPPED: [(&str, &str); 3] = [
-    ("paper", include_str!("../cells/paper.toml")),
-    ("j519", include_str!("../cells/j519.toml")),
-    ("stiff", include_str!("../cells/stiff.toml")),
+    ("paper", include_str!("../../cells/paper.toml")),
+    ("j519", include_str!("../../cells/j519.toml")),
+    ("stiff", include_str!("../../cells/stiff.toml")),
 ];
 
 /// The insertion depth the trials run to, mm (`InsertionSettings::paper`): the bore must
@@ -146,7 +148,7 @@ struct RobotSection {
     cycle_ms: Option<u64>,
 }
 
-/// `[arm]`: the paper profile's arm end under its velocity PI (`tools::robot::paper_arm`).
+/// `[arm]`: the paper profile's arm end under its velocity PI (`tools::cell::robot::paper_arm`).
 #[derive(Clone, Debug, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct ArmSection {

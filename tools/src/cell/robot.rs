@@ -16,9 +16,9 @@ use std::time::Duration;
 use host::controller::{STREAM_MOTION_JERK, TORQUE_LEVEL_JERK};
 use host::loop_settings::ArmSettings;
 
+use crate::cell::physics::arm::VelocityPi;
+use crate::cell::physics::sim::{ArmStructure, CellConfig, Drive, JointParams, ServoParams};
 use crate::devices::virtual_fanuc::{self, START_MOVE_DOCUMENTED};
-use crate::physics::arm::VelocityPi;
-use crate::physics::sim::{ArmStructure, CellConfig, Drive, JointParams, ServoParams};
 
 /// The robot and the loop around it.
 #[derive(Clone, Copy, Debug, PartialEq)]

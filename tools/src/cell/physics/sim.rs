@@ -960,7 +960,7 @@ mod tests {
 mod arm_structure_tests {
     use super::*;
 
-    /// The calibrated LR Mate's figures (tools::robot::lr_mate_structure at 3.12e4 N/m),
+    /// The calibrated LR Mate's figures (tools::cell::robot::lr_mate_structure at 3.12e4 N/m),
     /// written out: this module cannot see the robot's.
     fn arm() -> ArmStructure {
         ArmStructure {

@@ -4,7 +4,7 @@
 //! through the CAN driver — and the report it writes, on the default cell (`paper`,
 //! calibrated on the paper's Figs. 12–13: its trials take seconds).
 
-use tools::demo::{CONDITIONS, CONTROLLERS, DemoOptions, run};
+use tools::experiment::demo::{CONDITIONS, CONTROLLERS, DemoOptions, run};
 
 #[test]
 fn a_reduced_demo_runs_end_to_end_and_writes_its_report() {
@@ -82,7 +82,7 @@ fn a_reduced_demo_runs_end_to_end_and_writes_its_report() {
             report.markdown
         );
     }
-    let depth = tools::demo::INSERTION_DEPTH - options.depth_tolerance;
+    let depth = tools::experiment::demo::INSERTION_DEPTH - options.depth_tolerance;
     for (row, j) in report
         .rows
         .iter()
@@ -144,8 +144,8 @@ fn a_reduced_demo_runs_end_to_end_and_writes_its_report() {
             .and_then(|m| m.compile(&path))
             .expect("a model the cell can run");
         for (offset, tilt) in starts {
-            let start = tools::trials::Misalignment { offset, tilt };
-            let t = tools::calibration::trial(&gmr, &cell, &start, Default::default())
+            let start = tools::experiment::trials::Misalignment { offset, tilt };
+            let t = tools::experiment::calibration::trial(&gmr, &cell, &start, Default::default())
                 .expect("the cell starts");
             assert!(
                 t.report.outcome == host::controller::Outcome::Success && t.true_depth > 19.5e-3,

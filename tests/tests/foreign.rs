@@ -15,7 +15,7 @@ use host::stream_motion::wire::{
 };
 use tools::cell::physics::sim::{CellConfig, JointParams};
 use tools::cell::robot::RobotProfile;
-use tools::trials::{self, CellTrial, Injection, Misalignment, SampleFilter};
+use tools::experiment::trials::{self, CellTrial, Injection, Misalignment, SampleFilter};
 
 /// Stream Motion at 8 ms, the profile these trials were written for.
 const J519_8MS: RobotProfile = RobotProfile::J519 {
@@ -31,7 +31,7 @@ fn trial(injection: Injection) -> CellTrial {
         offset: [0.0, 0.0],
         tilt: [0.0, 0.0],
     };
-    let gmr = tools::demo::feed_only().expect("the feed-only law");
+    let gmr = tools::experiment::demo::feed_only().expect("the feed-only law");
     trials::run(&gmr, cell, J519_8MS, &start, |_| {}, None, injection).expect("the cell starts")
 }
 

@@ -10,7 +10,7 @@ use shared::ati::SessionError;
 use shared::gmr::{CellGmr, JointGaussian};
 use tools::cell::physics::sim::{CellConfig, JointParams};
 use tools::cell::robot::RobotProfile;
-use tools::trials::{self, CellTrial, Injection, Misalignment, SampleFilter};
+use tools::experiment::trials::{self, CellTrial, Injection, Misalignment, SampleFilter};
 
 /// Stream Motion at 8 ms, the profile these trials were written for.
 const J519_8MS: RobotProfile = RobotProfile::J519 {

@@ -8,9 +8,9 @@
 //! controller. Target (issue 24): ≥ 50× on each.
 use std::time::Instant;
 
-use tools::calibration::{self, Controller};
 use tools::cell::cell_file::VirtualCell;
-use tools::trials::Misalignment;
+use tools::experiment::calibration::{self, Controller};
+use tools::experiment::trials::Misalignment;
 
 /// The cases: name and start (tip offset m, tilt rad).
 fn cases() -> [(&'static str, Misalignment); 4] {

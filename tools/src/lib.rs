@@ -1,12 +1,13 @@
 //! The virtual cell: simulated hardware that `pegctl` talks to over the same sockets as the
-//! real cell: the virtual FANUC (Stream Motion on UDP), the virtual Mini45 (CAN), the
-//! virtual HDD, the peg-hole physics, and the cell that wires them together.
+//! real cell, in three parts:
+//!
+//! - `devices`: the virtual FANUC (Stream Motion on UDP), the virtual Mini45 (CAN) and
+//!   the virtual HDD (a pty);
+//! - `cell`: the peg-hole physics, the robot profiles, the wiring of the physics to the
+//!   devices, and the cell file;
+//! - `experiment`: the simulated person, teaching, the insertion trials and Table I
+//!   (`pegctl demo`).
 
-pub mod calibration;
 pub mod cell;
-pub mod demo;
-pub mod demonstrator;
 pub mod devices;
-pub mod teach;
-pub mod tilt;
-pub mod trials;
+pub mod experiment;

@@ -4,14 +4,14 @@
 //! the spread of the cell's own inserted trials (docs/physics.md, "Calibration";
 //! `cargo run --release -p tools --bin calibrate` runs the grid over the sourced
 //! ranges). The controller is a constant damper at the delay check's cap: no person's
-//! skill in it (`tools::calibration::Controller::DamperAtCap`).
+//! skill in it (`tools::experiment::calibration::Controller::DamperAtCap`).
 #![allow(clippy::unwrap_used, clippy::expect_used)] // a test fails by panicking
-use tools::calibration::{self, Controller, PAPER};
 use tools::cell::cell_file::VirtualCell;
 use tools::cell::robot::{
     ARM_CALIBRATED, ARM_DAMPING_RANGE, ARM_STIFFNESS_RANGE, lr_mate_structure,
 };
-use tools::demo::{DEPTH_TOLERANCE, INSERTION_DEPTH};
+use tools::experiment::calibration::{self, Controller, PAPER};
+use tools::experiment::demo::{DEPTH_TOLERANCE, INSERTION_DEPTH};
 
 #[test]
 fn the_paper_cell_is_consistent_with_figs_12_13_at_the_papers_feed() {

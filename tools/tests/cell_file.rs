@@ -11,8 +11,8 @@ use tools::cell::physics::sim::{ArmStructure, JointParams};
 use tools::cell::robot::{
     ARM_CALIBRATED, ARM_DAMPING_RANGE, ARM_STIFFNESS_RANGE, RobotProfile, lr_mate_structure,
 };
-use tools::demo::{CONDITIONS, capture_range};
-use tools::trials::{Misalignment, MisalignmentDraw, misalignment};
+use tools::experiment::demo::{CONDITIONS, capture_range};
+use tools::experiment::trials::{Misalignment, MisalignmentDraw, misalignment};
 
 const J519: &str = include_str!("../cells/j519.toml");
 const PAPER: &str = include_str!("../cells/paper.toml");
@@ -28,7 +28,10 @@ fn error(text: &str) -> String {
 fn the_shipped_files_are_the_compiled_in_cell() {
     let paper = VirtualCell::shipped("paper").expect("paper.toml parses");
     assert_eq!(paper, VirtualCell::compiled(RobotProfile::paper()));
-    assert_eq!(paper, VirtualCell::compiled(tools::demo::default_robot()));
+    assert_eq!(
+        paper,
+        VirtualCell::compiled(tools::experiment::demo::default_robot())
+    );
     let j519 = VirtualCell::shipped("j519").expect("j519.toml parses");
     assert_eq!(
         j519,
@@ -37,7 +40,10 @@ fn the_shipped_files_are_the_compiled_in_cell() {
     let stiff = VirtualCell::shipped("stiff").expect("stiff.toml parses");
     assert_eq!(stiff, VirtualCell::stiff());
     // To the bit, not within a tolerance.
-    assert_eq!(paper.physics, tools::demo::default_robot().physics());
+    assert_eq!(
+        paper.physics,
+        tools::experiment::demo::default_robot().physics()
+    );
     assert_eq!(j519.conditions, CONDITIONS);
     assert_eq!(j519.draw, MisalignmentDraw::PerAxis);
     // The paper's chamfered peg, in the file and in the code's default.

@@ -3,7 +3,9 @@
 //! and the same clock map.
 use host::learn::pipeline::process;
 use host::record::{Record, raw_demonstration, read_log};
-use tools::demonstrator::{Expert, Rig, Variability, demonstrate, processing, write_log};
+use tools::experiment::demonstrator::{
+    Expert, Rig, Variability, demonstrate, processing, write_log,
+};
 
 #[test]
 fn a_simulated_demonstration_reads_back_from_its_log_at_recording_resolution() {

@@ -11,10 +11,10 @@ use shared::admittance::FeedLaw;
 use shared::frames::{Tip, Wrench};
 use shared::gmr::CellGmr;
 use shared::stability::check;
-use tools::demonstrator::{
+use tools::experiment::demonstrator::{
     Expert, Hand, Rig, Variability, demonstrate, demonstrate_with_truth, processing,
 };
-use tools::teach::LONGEST_DEMONSTRATION as LONGEST;
+use tools::experiment::teach::LONGEST_DEMONSTRATION as LONGEST;
 
 #[test]
 fn the_demonstrator_inserts_and_the_fit_learns_a_stable_model_that_predicts_it() {

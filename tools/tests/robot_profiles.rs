@@ -9,8 +9,8 @@ use nalgebra::{Isometry3, Vector3};
 use tools::cell::physics::arm::VelocityPi;
 use tools::cell::physics::sim::{ArmStructure, Cell, CellConfig, Drive, JointParams};
 use tools::cell::robot::{ProfileError, RobotProfile};
-use tools::demo::feed_only;
-use tools::trials::{self, CellError, CellTrial, Misalignment};
+use tools::experiment::demo::feed_only;
+use tools::experiment::trials::{self, CellError, CellTrial, Misalignment};
 
 const ALIGNED: Misalignment = Misalignment {
     offset: [0.0, 0.0],
@@ -44,7 +44,7 @@ const ON_THE_CHAMFER: Misalignment = Misalignment {
 /// under both profiles' delay-check caps (paper 2.4, j519 0.35 mm/s/N): a controller
 /// any working cell must run in.
 fn chamfer_trial(profile: RobotProfile) -> CellTrial {
-    let Ok(gmr) = tools::calibration::damper(0.3e-3, 0.5f64.to_radians()) else {
+    let Ok(gmr) = tools::experiment::calibration::damper(0.3e-3, 0.5f64.to_radians()) else {
         unreachable!("a diagonal damper compiles")
     };
     let t = trials::run(

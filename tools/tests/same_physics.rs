@@ -23,10 +23,10 @@ use host::controller::InsertionSettings;
 use host::model::ModelFile;
 use serde_json::{Value, json};
 use shared::gmr::CellGmr;
-use tools::calibration::Controller;
 use tools::cell::cell_file::VirtualCell;
-use tools::demo::{CONDITIONS, feed_only};
-use tools::trials::{self, CellTrial, MisalignmentDraw, misalignment};
+use tools::experiment::calibration::Controller;
+use tools::experiment::demo::{CONDITIONS, feed_only};
+use tools::experiment::trials::{self, CellTrial, MisalignmentDraw, misalignment};
 
 /// The seed the starts are drawn with (no table or sweep of the project uses it).
 const SEED: u64 = 2417;

@@ -3,7 +3,9 @@ use std::process::Command;
 
 use host::learn::joint::JointSample;
 use host::learn::pipeline::process;
-use tools::demonstrator::{Expert, Rig, RigRecording, Truth, Variability, demonstrate_with_truth};
+use tools::experiment::demonstrator::{
+    Expert, Rig, RigRecording, Truth, Variability, demonstrate_with_truth,
+};
 
 #[test]
 fn teach_writes_a_stable_model_and_reports_the_held_out_error() {
@@ -137,7 +139,7 @@ fn the_model_is_fitted_to_what_the_logs_hold_and_nothing_else() {
     // by a reader written here from docs/recording.md (not `host::record`), and those
     // bytes hold what the rig's devices measured, noise included, not the truth.
     let dir = std::env::temp_dir().join(format!("teach-logs-only-{}", std::process::id()));
-    let options = tools::teach::TeachOptions {
+    let options = tools::experiment::teach::TeachOptions {
         demos: 6,
         held_out: 1,
         components: Some(2),
@@ -146,7 +148,7 @@ fn the_model_is_fitted_to_what_the_logs_hold_and_nothing_else() {
         k_curve: vec![],
         ..Default::default()
     };
-    let taught = tools::teach::teach(&options).expect("teaches");
+    let taught = tools::experiment::teach::teach(&options).expect("teaches");
     let rig = Rig::default();
     let mut from_bytes = Vec::new();
     for seed in 11..17u64 {
@@ -167,7 +169,7 @@ fn the_model_is_fitted_to_what_the_logs_hold_and_nothing_else() {
             &Variability::default(),
             &rig,
             20e-3,
-            tools::teach::LONGEST_DEMONSTRATION,
+            tools::experiment::teach::LONGEST_DEMONSTRATION,
             seed,
         )
         .expect("runs");
@@ -651,7 +653,7 @@ mod bytes {
 
 #[test]
 fn k_is_the_lowest_validation_error_the_smaller_on_a_tie_and_every_fifth_validates() {
-    use tools::teach::{KPoint, chosen_k, validation_split};
+    use tools::experiment::teach::{KPoint, chosen_k, validation_split};
     let point = |k, validation_rms| KPoint {
         k,
         bic: 0.0,

@@ -5,7 +5,7 @@ use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use tools::cell::physics::contact::{ContactModel, Feature};
 use tools::cell::physics::geometry::Geometry;
 use tools::cell::physics::sim::{Cell, CellConfig, JointParams};
-use tools::tilt::{two_point_insertion, whitney};
+use tools::experiment::tilt::{two_point_insertion, whitney};
 
 /// The peg's tip frame tilted by `theta` about y (its top leans towards +x), tip centre at (x, 0, z).
 fn tilted(theta: f64, x: f64, z: f64) -> Isometry3<f64> {

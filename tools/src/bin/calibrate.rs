@@ -1,14 +1,14 @@
 //! `calibrate`: the arm's stiffness and damping ratio, over their sourced ranges, against
 //! the paper's one measured trial (Figs. 12–13): each grid point's median figures over
 //! the same starts beside the paper's, and where the paper's trial falls among each
-//! point's trials (`tools::calibration`).
+//! point's trials (`tools::experiment::calibration`).
 use std::process::ExitCode;
 
 use clap::Parser;
-use tools::calibration::{self, PAPER};
 use tools::cell::cell_file::VirtualCell;
 use tools::cell::robot::{ARM_DAMPING_RANGE, ARM_STIFFNESS_RANGE};
-use tools::demo::{DEPTH_TOLERANCE, INSERTION_DEPTH, feed_only};
+use tools::experiment::calibration::{self, PAPER};
+use tools::experiment::demo::{DEPTH_TOLERANCE, INSERTION_DEPTH, feed_only};
 
 #[derive(Parser)]
 #[command(about = "Calibrate the arm's stiffness and damping on the paper's Figs. 12-13")]

@@ -7,7 +7,7 @@ use clap::Parser;
 use host::plot::{Series, panels};
 use nalgebra::{Isometry3, Translation3, UnitQuaternion};
 use tools::cell::physics::sim::{Cell, CellConfig};
-use tools::demonstrator::{Expert, Rig, Variability, demonstrate};
+use tools::experiment::demonstrator::{Expert, Rig, Variability, demonstrate};
 
 #[derive(Parser)]
 #[command(about = "Render the virtual cell's force/torque figures")]

@@ -1,5 +1,5 @@
 //! `pegctl-demo` (`pegctl demo` runs it): the whole pipeline in the virtual cell with no
-//! hardware (`tools::demo`): teach from simulated demonstrations, then Table I's four
+//! hardware (`tools::experiment::demo`): teach from simulated demonstrations, then Table I's four
 //! conditions with baselines, beside the paper's figures.
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -8,8 +8,8 @@ use std::time::Duration;
 use clap::{Parser, ValueEnum};
 use tools::cell::cell_file::VirtualCell;
 use tools::cell::robot::RobotProfile;
-use tools::demo::{DemoOptions, TaskOverrides, run};
-use tools::trials::MisalignmentDraw;
+use tools::experiment::demo::{DemoOptions, TaskOverrides, run};
+use tools::experiment::trials::MisalignmentDraw;
 
 #[derive(Parser)]
 #[command(

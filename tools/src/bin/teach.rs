@@ -1,11 +1,11 @@
-//! `teach`: the teaching half of the pipeline in the virtual cell (`tools::teach`):
+//! `teach`: the teaching half of the pipeline in the virtual cell (`tools::experiment::teach`):
 //! simulated demonstrations → logs → learning → model → stability → held-out error.
 use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::Parser;
-use tools::demonstrator::{Expert, Variability};
-use tools::teach::{TeachOptions, teach};
+use tools::experiment::demonstrator::{Expert, Variability};
+use tools::experiment::teach::{TeachOptions, teach};
 
 #[derive(Parser)]
 #[command(
@@ -24,7 +24,7 @@ struct Args {
     /// Added to every covariance diagonal, in standardised units.
     #[arg(long, default_value_t = TeachOptions::default().reg_covar)]
     reg_covar: f64,
-    /// Fit the DTW-warped demonstrations instead of time-resampled ones (see `tools::teach`).
+    /// Fit the DTW-warped demonstrations instead of time-resampled ones (see `tools::experiment::teach`).
     #[arg(long)]
     warp: bool,
     /// Seed of the first demonstration (the others follow).
@@ -35,7 +35,7 @@ struct Args {
     out: PathBuf,
     /// The K values whose validation error and BIC are reported, and K chosen from
     /// (comma-separated).
-    #[arg(long, value_delimiter = ',', default_values_t = tools::teach::K_CURVE)]
+    #[arg(long, value_delimiter = ',', default_values_t = tools::experiment::teach::K_CURVE)]
     k_curve: Vec<usize>,
     /// The simulated person's straightening by eye while the peg touches, 1/s (the
     /// default person's 0.2; an analysis knob of the virtual person).

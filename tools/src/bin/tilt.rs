@@ -3,14 +3,14 @@
 //! the delay check's cap run normally, the same run with an oracle told the peg's true
 //! tilt by the physics that rights it from the trial's start (a loose bound), and with
 //! the oracle switched on only once the peg is in contact, latched (a tighter bound:
-//! `tools::tilt::Oracle`). A Markdown table on stdout.
+//! `tools::experiment::tilt::Oracle`). A Markdown table on stdout.
 use std::process::ExitCode;
 
 use clap::Parser;
 use tools::cell::cell_file::VirtualCell;
-use tools::demo::{DEPTH_TOLERANCE, INSERTION_DEPTH};
-use tools::tilt::{self, Oracle, TiltRun};
-use tools::trials::{self, CONDITIONS, MisalignmentDraw};
+use tools::experiment::demo::{DEPTH_TOLERANCE, INSERTION_DEPTH};
+use tools::experiment::tilt::{self, Oracle, TiltRun};
+use tools::experiment::trials::{self, CONDITIONS, MisalignmentDraw};
 
 #[derive(Parser)]
 #[command(about = "Whitney's prediction and a tilt oracle's bound for each start of a condition")]
@@ -28,7 +28,7 @@ struct Args {
     #[arg(long, default_value = "a")]
     condition: String,
     /// The oracle's righting gain, rad/s per rad (default: critically damped on the
-    /// cell's arm, `tools::tilt::critical_gain`).
+    /// cell's arm, `tools::experiment::tilt::critical_gain`).
     #[arg(long)]
     gain: Option<f64>,
     /// Trials at once.
@@ -116,7 +116,7 @@ fn main() -> ExitCode {
         }
         // The damper at the delay check's cap (`Controller::DamperAtCap`), unless the
         // tilt factor or the centre asks for another.
-        let (linear, angular) = tools::calibration::cap(&cell)?;
+        let (linear, angular) = tools::experiment::calibration::cap(&cell)?;
         if a.tilt_times != 1.0 || a.centre_mm != 0.0 {
             println!(
                 "The damper's tilt admittance is {}× the delay check's cap: {:.1} °/s/N·m (above 1 it fails the check); its compliance centre {} mm above the tip.",
@@ -125,8 +125,11 @@ fn main() -> ExitCode {
                 a.centre_mm
             );
         }
-        let gmr =
-            tools::calibration::damper_about(linear, angular * a.tilt_times, a.centre_mm * 1e-3)?;
+        let gmr = tools::experiment::calibration::damper_about(
+            linear,
+            angular * a.tilt_times,
+            a.centre_mm * 1e-3,
+        )?;
         let depth = INSERTION_DEPTH - DEPTH_TOLERANCE;
         let geometry = cell.physics.geometry;
         let mu = cell.physics.contact.friction;

@@ -13,9 +13,9 @@ use std::sync::atomic::AtomicBool;
 use clap::Parser;
 use nalgebra::{Isometry3, UnitQuaternion};
 use tools::cell::physics::geometry::Geometry;
-use tools::demonstrator::{Expert, Rig, RigRecording, Variability, demonstrate};
 use tools::devices::virtual_hdd::{Pty, ServeLimits, VirtualHdd, serve};
 use tools::devices::virtual_mini45::{LoadSource, Mini45Config, VirtualMini45};
+use tools::experiment::demonstrator::{Expert, Rig, RigRecording, Variability, demonstrate};
 
 #[derive(Parser)]
 #[command(
@@ -122,7 +122,7 @@ fn demonstration(
         &Variability::default(),
         &rig,
         20e-3,
-        tools::teach::LONGEST_DEMONSTRATION,
+        tools::experiment::teach::LONGEST_DEMONSTRATION,
         seed,
     )
     .map_err(|e| format!("demonstration {seed}: {e}"))?;

@@ -21,8 +21,8 @@ use crate::cell::physics::sim::{
     ArmStructure, CellConfig, ContactParams, JointParams, ServoParams,
 };
 use crate::cell::robot::RobotProfile;
-use crate::trials::MisalignmentDraw;
-use crate::trials::{CONDITIONS, Condition};
+use crate::experiment::trials::MisalignmentDraw;
+use crate::experiment::trials::{CONDITIONS, Condition};
 
 /// The shipped cell files, by the `--robot` name that picks them.
 pub const SHIPPED: [(&str, &str); 3] = [

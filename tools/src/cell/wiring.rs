@@ -187,7 +187,7 @@ pub struct ArmLink {
 /// An extra angular velocity of the peg's tip (rad/s, hole frame), computed each cycle
 /// from the physics' state and added to the controller's commanded tip twist (the tip's
 /// linear velocity unchanged): a test and analysis facility (e.g. an oracle that rights
-/// the peg from its true tilt, `crate::tilt`), never part of a controller.
+/// the peg from its true tilt, `crate::experiment::tilt`), never part of a controller.
 pub type TipTwist = Box<dyn FnMut(&Cell) -> [f64; 3]>;
 
 impl ArmLink {

@@ -23,7 +23,9 @@ use host::teach::{Components, LearnOptions, TimeBase, contact_samples, learn, pr
 use shared::admittance::FeedLaw;
 use shared::gmr::CellGmr;
 
-use crate::demonstrator::{Demonstration, Expert, Rig, Variability, demonstrate, write_log};
+use crate::experiment::demonstrator::{
+    Demonstration, Expert, Rig, Variability, demonstrate, write_log,
+};
 
 /// Why simulated teaching stopped.
 #[derive(Debug, thiserror::Error)]

@@ -25,7 +25,7 @@
 //! The oracle ([`Oracle`], through [`probe`]) adds `ω = −g·τ` to the controller's commanded tip angular
 //! velocity each cycle, `τ` the peg's true tilt vector relative to the hole's axis
 //! (rotation vector taking the hole's axis to the peg's), through
-//! [`crate::trials::Injection::tip_twist`] on the arm link: a test and analysis
+//! [`crate::experiment::trials::Injection::tip_twist`] on the arm link: a test and analysis
 //! facility, nothing in `host` changes. Acting from the trial's start
 //! ([`Oracle::FromStart`]) it also rights the peg in free air before contact, a loose
 //! bound; [`Oracle::AfterContact`] switches on only at the first cycle at which the
@@ -44,7 +44,7 @@ use crate::cell::physics::contact::Feature;
 use crate::cell::physics::geometry::Geometry;
 use crate::cell::physics::sim::Cell;
 use crate::cell::wiring::{ArmLink, Layout, PhysicsHook, TipTwist};
-use crate::trials::{self, APPROACH, Misalignment, SENSOR_OFFSET};
+use crate::experiment::trials::{self, APPROACH, Misalignment, SENSOR_OFFSET};
 
 /// How far below the bore's entrance edge (the hole's chamfer's lower rim) the peg's
 /// lower corner is when a peg tilted by `tilt` rad, that corner on one wall, touches the
@@ -326,7 +326,7 @@ pub struct TiltRun {
 }
 
 /// Runs `gmr` from `start` on `cell` at the paper's task settings
-/// ([`crate::calibration::trial`]), with `oracle` ([`Oracle::Off`]: the normal run,
+/// ([`crate::experiment::calibration::trial`]), with `oracle` ([`Oracle::Off`]: the normal run,
 /// probed only), judged inserted at `depth` m.
 pub fn run(
     gmr: &shared::gmr::CellGmr,
@@ -340,7 +340,7 @@ pub fn run(
         tip_twist: Some(twist),
         ..trials::Injection::default()
     };
-    let trial = crate::calibration::trial(gmr, cell, start, injection)?;
+    let trial = crate::experiment::calibration::trial(gmr, cell, start, injection)?;
     let probe = seen.borrow().clone();
     // The start's lean (where the peg's top points, hole frame ≈ tip frame at ~1°).
     let axis = start.tip_in_hole(APPROACH).rotation * Vector3::z();

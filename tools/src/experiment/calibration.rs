@@ -11,7 +11,7 @@ use shared::gmr::CellGmr;
 
 use crate::cell::cell_file::VirtualCell;
 use crate::cell::robot::lr_mate_structure;
-use crate::trials::{self, CellError, CellTrial, MisalignmentDraw};
+use crate::experiment::trials::{self, CellError, CellTrial, MisalignmentDraw};
 
 /// The window at the end of a trial its residuals are taken over, s: the regulated
 /// part, after the chamfer and the bore's entrance.
@@ -134,7 +134,7 @@ pub enum CalibrationError {
     #[error("the calibration's damper: {0}")]
     Damper(#[from] shared::gmr::CompileError),
     #[error("the loop of a calibration cell: {0}")]
-    Loop(#[from] Box<crate::demo::DemoError>),
+    Loop(#[from] Box<crate::experiment::demo::DemoError>),
     #[error("the delay check of a calibration cell: {0}")]
     Check(#[from] host::delay_check::DelayError),
 }
@@ -188,7 +188,7 @@ pub enum Controller {
 /// The delay check's cap on `cell` at a gain margin of 2: lateral (m/s per N) and tilt
 /// (rad/s per N·m).
 pub fn cap(cell: &VirtualCell) -> Result<(f64, f64), CalibrationError> {
-    let settings = crate::demo::cell_loop(cell, 2.0).map_err(Box::new)?;
+    let settings = crate::experiment::demo::cell_loop(cell, 2.0).map_err(Box::new)?;
     let (loops, margin) = settings.loops()?;
     let cap = host::delay_check::derived_cap(&loops, margin)?;
     Ok((cap.linear, cap.angular))

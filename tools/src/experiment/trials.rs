@@ -191,7 +191,7 @@ pub struct Injection {
     /// Called once both ends are bound, with the client's and the robot's addresses.
     pub on_bind: Option<Box<dyn FnOnce(SocketAddr, SocketAddr)>>,
     /// An extra tip angular velocity added to the controller's each cycle (analysis
-    /// only, e.g. `crate::tilt`'s oracle; on the `paper` profile's arm link, ignored on
+    /// only, e.g. `crate::experiment::tilt`'s oracle; on the `paper` profile's arm link, ignored on
     /// `j519`).
     pub tip_twist: Option<TipTwist>,
 }

@@ -24,15 +24,15 @@ use crate::cell::cell_file::VirtualCell;
 use crate::cell::physics::geometry::Geometry;
 use crate::cell::physics::sim::CellConfig;
 use crate::cell::robot::RobotProfile;
-use crate::teach::{Taught, TeachOptions, learn_options, teach};
-use crate::trials::{self, CellTrial, Summary, misalignment};
+use crate::experiment::teach::{Taught, TeachOptions, learn_options, teach};
+use crate::experiment::trials::{self, CellTrial, Summary, misalignment};
 
 /// Why the demo stopped.
 #[derive(Debug, thiserror::Error)]
 pub enum DemoError {
     /// Teaching.
     #[error("teaching: {0}")]
-    Teach(#[from] crate::teach::TeachError),
+    Teach(#[from] crate::experiment::teach::TeachError),
     /// The learning chain (the pooled one-component fit).
     #[error(transparent)]
     Chain(#[from] host::teach::TeachError),
@@ -54,7 +54,7 @@ pub enum DemoError {
         /// The trial's index in its condition.
         index: usize,
         /// Why.
-        source: crate::trials::CellError,
+        source: crate::experiment::trials::CellError,
     },
     /// A trial worker panicked.
     #[error(transparent)]
@@ -181,7 +181,7 @@ impl Default for DemoOptions {
             trials: 4,
             demos: 50,
             held_out: 10,
-            k_curve: crate::teach::K_CURVE.to_vec(),
+            k_curve: crate::experiment::teach::K_CURVE.to_vec(),
             jobs: 2,
             gain_margin: 2.0,
             sweep_trials: 0,
@@ -214,7 +214,7 @@ pub fn capture_range(g: &Geometry) -> f64 {
     g.hole_chamfer + g.peg_chamfer + g.clearance() / 2.0
 }
 
-pub use crate::trials::{CONDITIONS, Condition};
+pub use crate::experiment::trials::{CONDITIONS, Condition};
 
 /// The controllers every condition runs, in the table's order. Two run the paper's
 /// feed law as the paper ran it (10 mm/s, stopping at 20 N): the feed alone and the

@@ -144,7 +144,7 @@ fn a_reduced_demo_runs_end_to_end_and_writes_its_report() {
             .and_then(|m| m.compile(&path))
             .expect("a model the cell can run");
         for (offset, tilt) in starts {
-            let start = tools::experiment::trials::Misalignment { offset, tilt };
+            let start = tools::cell::misalignment::Misalignment { offset, tilt };
             let t = tools::experiment::calibration::trial(&gmr, &cell, &start, Default::default())
                 .expect("the cell starts");
             assert!(

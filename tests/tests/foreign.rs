@@ -13,9 +13,10 @@ use host::controller::Outcome;
 use host::stream_motion::wire::{
     Command, DataStyle, FromRobot, LimitKind, LimitRequest, Status, ToRobot,
 };
+use tools::cell::misalignment::Misalignment;
 use tools::cell::physics::sim::{CellConfig, JointParams};
 use tools::cell::robot::RobotProfile;
-use tools::experiment::trials::{self, CellTrial, Injection, Misalignment, SampleFilter};
+use tools::experiment::trials::{self, CellTrial, Injection, SampleFilter};
 
 /// Stream Motion at 8 ms, the profile these trials were written for.
 const J519_8MS: RobotProfile = RobotProfile::J519 {

@@ -9,8 +9,8 @@
 use std::time::Instant;
 
 use tools::cell::cell_file::VirtualCell;
+use tools::cell::misalignment::Misalignment;
 use tools::experiment::calibration::{self, Controller};
-use tools::experiment::trials::Misalignment;
 
 /// The cases: name and start (tip offset m, tilt rad).
 fn cases() -> [(&'static str, Misalignment); 4] {

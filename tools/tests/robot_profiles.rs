@@ -6,11 +6,12 @@ use std::time::Duration;
 
 use host::controller::Outcome;
 use nalgebra::{Isometry3, Vector3};
+use tools::cell::misalignment::Misalignment;
 use tools::cell::physics::arm::VelocityPi;
 use tools::cell::physics::sim::{ArmStructure, Cell, CellConfig, Drive, JointParams};
 use tools::cell::robot::{ProfileError, RobotProfile};
 use tools::experiment::demo::feed_only;
-use tools::experiment::trials::{self, CellError, CellTrial, Misalignment};
+use tools::experiment::trials::{self, CellError, CellTrial};
 
 const ALIGNED: Misalignment = Misalignment {
     offset: [0.0, 0.0],

@@ -7,9 +7,9 @@ use std::time::Duration;
 
 use clap::{Parser, ValueEnum};
 use tools::cell::cell_file::VirtualCell;
+use tools::cell::misalignment::MisalignmentDraw;
 use tools::cell::robot::RobotProfile;
 use tools::experiment::demo::{DemoOptions, TaskOverrides, run};
-use tools::experiment::trials::MisalignmentDraw;
 
 #[derive(Parser)]
 #[command(

@@ -8,9 +8,10 @@ use std::process::ExitCode;
 
 use clap::Parser;
 use tools::cell::cell_file::VirtualCell;
+use tools::cell::misalignment::{CONDITIONS, Misalignment, MisalignmentDraw};
 use tools::experiment::demo::{DEPTH_TOLERANCE, INSERTION_DEPTH};
 use tools::experiment::tilt::{self, Oracle, TiltRun};
-use tools::experiment::trials::{self, CONDITIONS, MisalignmentDraw};
+use tools::experiment::trials;
 
 #[derive(Parser)]
 #[command(about = "Whitney's prediction and a tilt oracle's bound for each start of a condition")]
@@ -133,7 +134,7 @@ fn main() -> ExitCode {
         let depth = INSERTION_DEPTH - DEPTH_TOLERANCE;
         let geometry = cell.physics.geometry;
         let mu = cell.physics.contact.friction;
-        let starts: Vec<trials::Misalignment> = (0..a.starts)
+        let starts: Vec<Misalignment> = (0..a.starts)
             .map(|k| {
                 trials::misalignment(
                     a.seed,

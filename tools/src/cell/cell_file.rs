@@ -15,14 +15,14 @@ use std::time::Duration;
 use host::controller::config::ConfigFileError;
 use serde::Deserialize;
 
+use crate::cell::misalignment::MisalignmentDraw;
+use crate::cell::misalignment::{CONDITIONS, Condition};
 use crate::cell::physics::arm::VelocityPi;
 use crate::cell::physics::geometry::Geometry;
 use crate::cell::physics::sim::{
     ArmStructure, CellConfig, ContactParams, JointParams, ServoParams,
 };
 use crate::cell::robot::RobotProfile;
-use crate::experiment::trials::MisalignmentDraw;
-use crate::experiment::trials::{CONDITIONS, Condition};
 
 /// The shipped cell files, by the `--robot` name that picks them.
 pub const SHIPPED: [(&str, &str); 3] = [

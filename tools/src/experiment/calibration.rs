@@ -10,8 +10,9 @@
 use shared::gmr::CellGmr;
 
 use crate::cell::cell_file::VirtualCell;
+use crate::cell::misalignment::{Misalignment, MisalignmentDraw};
 use crate::cell::robot::lr_mate_structure;
-use crate::experiment::trials::{self, CellError, CellTrial, MisalignmentDraw};
+use crate::experiment::trials::{self, CellError, CellTrial};
 
 /// The window at the end of a trial its residuals are taken over, s: the regulated
 /// part, after the chamfer and the bore's entrance.
@@ -98,7 +99,7 @@ impl TrialFigures {
 
 /// The starts the calibration runs: `count` draws of Table I's condition (a) bounds
 /// (±1 mm, ±1°, per axis) from `seed`. [P] does not say where its trial started.
-pub fn starts(seed: u64, count: u64) -> Vec<trials::Misalignment> {
+pub fn starts(seed: u64, count: u64) -> Vec<Misalignment> {
     (0..count)
         .map(|k| trials::misalignment(seed, k, 1e-3, 1f64.to_radians(), MisalignmentDraw::PerAxis))
         .collect()
@@ -110,7 +111,7 @@ pub fn starts(seed: u64, count: u64) -> Vec<trials::Misalignment> {
 pub fn trial(
     gmr: &CellGmr,
     cell: &VirtualCell,
-    start: &trials::Misalignment,
+    start: &Misalignment,
     injection: trials::Injection,
 ) -> Result<CellTrial, CellError> {
     trials::run(
@@ -242,7 +243,7 @@ pub fn sweep(
     controller: &Controller,
     cell: &VirtualCell,
     grid: &[(f64, f64)],
-    starts: &[trials::Misalignment],
+    starts: &[Misalignment],
     depth: f64,
     jobs: usize,
 ) -> Result<Vec<SweepPoint>, CalibrationError> {

@@ -40,11 +40,12 @@ use std::rc::Rc;
 use nalgebra::{Isometry3, Translation3, Vector3};
 
 use crate::cell::cell_file::VirtualCell;
+use crate::cell::misalignment::Misalignment;
 use crate::cell::physics::contact::Feature;
 use crate::cell::physics::geometry::Geometry;
 use crate::cell::physics::sim::Cell;
 use crate::cell::wiring::{ArmLink, Layout, PhysicsHook, TipTwist};
-use crate::experiment::trials::{self, APPROACH, Misalignment, SENSOR_OFFSET};
+use crate::experiment::trials::{self, APPROACH, SENSOR_OFFSET};
 
 /// How far below the bore's entrance edge (the hole's chamfer's lower rim) the peg's
 /// lower corner is when a peg tilted by `tilt` rad, that corner on one wall, touches the

@@ -21,6 +21,7 @@ use shared::admittance::FeedLaw;
 use shared::gmr::{CellGmr, JointGaussian};
 
 use crate::cell::cell_file::VirtualCell;
+use crate::cell::misalignment::MisalignmentDraw;
 use crate::cell::physics::geometry::Geometry;
 use crate::cell::physics::sim::CellConfig;
 use crate::cell::robot::RobotProfile;
@@ -214,7 +215,7 @@ pub fn capture_range(g: &Geometry) -> f64 {
     g.hole_chamfer + g.peg_chamfer + g.clearance() / 2.0
 }
 
-pub use crate::experiment::trials::{CONDITIONS, Condition};
+pub use crate::cell::misalignment::{CONDITIONS, Condition};
 
 /// The controllers every condition runs, in the table's order. Two run the paper's
 /// feed law as the paper ran it (10 mm/s, stopping at 20 N): the feed alone and the
@@ -397,7 +398,7 @@ fn run_condition(
     gmr: &CellGmr,
     cell: CellConfig,
     robot: RobotProfile,
-    draw: trials::MisalignmentDraw,
+    draw: MisalignmentDraw,
     adjust: &(dyn Fn(&mut InsertionSettings) + Sync),
     condition: &Condition,
     seed: u64,
@@ -489,10 +490,10 @@ fn header(options: &DemoOptions, derived_feed: &FeedLaw, components: usize) -> S
         .collect::<Vec<_>>()
         .join("; ");
     let how = match cell.draw {
-        trials::MisalignmentDraw::PerAxis => {
+        MisalignmentDraw::PerAxis => {
             "x and y offsets each uniform on ±r, tilts about x and y each uniform on ±t"
         }
-        trials::MisalignmentDraw::Radial => {
+        MisalignmentDraw::Radial => {
             "offset uniform over the disc of radius r, the peg's axis uniform over the cone of half-angle t"
         }
     };
@@ -571,7 +572,7 @@ fn markdown(
             md,
             "| {} | {} | – | **the paper** | {rate:.0} | {} | – | {cycle:.1} | {f:.2} | {m:.3} | – | – |",
             c.name,
-            bounds(c, trials::MisalignmentDraw::PerAxis),
+            bounds(c, MisalignmentDraw::PerAxis),
             {
                 // [P]'s 25 trials a row.
                 let (lo, hi) = trials::wilson_interval((rate / 4.0).round() as usize, 25);
@@ -601,10 +602,14 @@ fn markdown(
 }
 
 /// A condition's bounds: `±` as the paper writes them, `≤` for a radial draw.
-fn bounds(c: &Condition, draw: trials::MisalignmentDraw) -> String {
+fn bounds(c: &Condition, draw: MisalignmentDraw) -> String {
     match draw {
-        trials::MisalignmentDraw::PerAxis => format!("±{} mm, ±{}°", c.offset_mm, c.tilt_deg),
-        trials::MisalignmentDraw::Radial => format!("≤ {} mm, ≤ {}°", c.offset_mm, c.tilt_deg),
+        MisalignmentDraw::PerAxis => {
+            format!("±{} mm, ±{}°", c.offset_mm, c.tilt_deg)
+        }
+        MisalignmentDraw::Radial => {
+            format!("≤ {} mm, ≤ {}°", c.offset_mm, c.tilt_deg)
+        }
     }
 }
 
@@ -682,8 +687,8 @@ fn json(rows: &[Row], sweeps: &[SweepPoint], options: &DemoOptions) -> serde_jso
         })
         .collect();
     let misalignment = match cell.draw {
-        trials::MisalignmentDraw::PerAxis => "uniform per axis",
-        trials::MisalignmentDraw::Radial => "radial: uniform over the disc and the cone",
+        MisalignmentDraw::PerAxis => "uniform per axis",
+        MisalignmentDraw::Radial => "radial: uniform over the disc and the cone",
     };
     serde_json::json!({
         "seed": options.seed, "trials_per_row": options.trials,

@@ -4,7 +4,9 @@
 //! through the CAN driver — and the report it writes, on the default cell (`paper`,
 //! calibrated on the paper's Figs. 12–13: its trials take seconds).
 
-use tools::experiment::demo::{CONDITIONS, CONTROLLERS, DemoOptions, run};
+use tools::cell::misalignment::CONDITIONS;
+use tools::experiment::demo::table::CONTROLLERS;
+use tools::experiment::demo::{DemoOptions, run};
 
 #[test]
 fn a_reduced_demo_runs_end_to_end_and_writes_its_report() {

@@ -32,7 +32,7 @@ fn trial(injection: Injection) -> CellTrial {
         offset: [0.0, 0.0],
         tilt: [0.0, 0.0],
     };
-    let gmr = tools::experiment::demo::feed_only().expect("the feed-only law");
+    let gmr = tools::experiment::demo::models::feed_only().expect("the feed-only law");
     trials::run(&gmr, cell, J519_8MS, &start, |_| {}, None, injection).expect("the cell starts")
 }
 

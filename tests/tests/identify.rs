@@ -88,7 +88,7 @@ fn identify_recovers_a_hidden_delay_and_stiffness_within_ten_percent() {
         // sets the servo's target at the start of that tick's interval, (n + depth − 1)T,
         // after the latency L, as a step: the check's linear ramp reaches it T/2 later.
         // The check holds the command of cycle n from nT + τ_d to (n + 1)T + τ_d, so
-        // τ_d = (depth − 1.5)T + L. (`tools::experiment::demo::cell_loop` takes depth·T + L, 1.5
+        // τ_d = (depth − 1.5)T + L. (`tools::experiment::demo::models::cell_loop` takes depth·T + L, 1.5
         // cycles more: pessimistic.)
         let cycle = config.robot.cycle_ms * 1e-3;
         let depth = config.robot.start_depth as f64;

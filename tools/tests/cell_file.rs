@@ -6,13 +6,14 @@ use std::time::Duration;
 use rand::SeedableRng;
 use rand::rngs::StdRng;
 use tools::cell::cell_file::{SHIPPED, VirtualCell};
+use tools::cell::misalignment::CONDITIONS;
 use tools::cell::misalignment::{Misalignment, MisalignmentDraw};
 use tools::cell::physics::geometry::Geometry;
 use tools::cell::physics::sim::{ArmStructure, JointParams};
 use tools::cell::robot::{
     ARM_CALIBRATED, ARM_DAMPING_RANGE, ARM_STIFFNESS_RANGE, RobotProfile, lr_mate_structure,
 };
-use tools::experiment::demo::{CONDITIONS, capture_range};
+use tools::experiment::demo::capture_range;
 use tools::experiment::trials::misalignment;
 
 const J519: &str = include_str!("../cells/j519.toml");

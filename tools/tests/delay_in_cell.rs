@@ -28,7 +28,7 @@ use shared::admittance::FeedLaw;
 use tools::cell::cell_file::VirtualCell;
 use tools::cell::physics::sim::{ArmStructure, Cell, CellConfig, JointParams};
 use tools::cell::robot::RobotProfile;
-use tools::experiment::demo::cell_loop;
+use tools::experiment::demo::models::cell_loop;
 
 const CYCLE: f64 = 8e-3;
 

@@ -10,7 +10,7 @@ use tools::cell::misalignment::Misalignment;
 use tools::cell::physics::arm::VelocityPi;
 use tools::cell::physics::sim::{ArmStructure, Cell, CellConfig, Drive, JointParams};
 use tools::cell::robot::{ProfileError, RobotProfile};
-use tools::experiment::demo::feed_only;
+use tools::experiment::demo::models::feed_only;
 use tools::experiment::trials::{self, CellError, CellTrial};
 
 const ALIGNED: Misalignment = Misalignment {

@@ -24,9 +24,10 @@ use host::model::ModelFile;
 use serde_json::{Value, json};
 use shared::gmr::CellGmr;
 use tools::cell::cell_file::VirtualCell;
+use tools::cell::misalignment::CONDITIONS;
 use tools::cell::misalignment::MisalignmentDraw;
 use tools::experiment::calibration::Controller;
-use tools::experiment::demo::{CONDITIONS, feed_only};
+use tools::experiment::demo::models::feed_only;
 use tools::experiment::trials::{self, CellTrial, misalignment};
 
 /// The seed the starts are drawn with (no table or sweep of the project uses it).

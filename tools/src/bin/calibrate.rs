@@ -8,7 +8,8 @@ use clap::Parser;
 use tools::cell::cell_file::VirtualCell;
 use tools::cell::robot::{ARM_DAMPING_RANGE, ARM_STIFFNESS_RANGE};
 use tools::experiment::calibration::{self, PAPER};
-use tools::experiment::demo::{DEPTH_TOLERANCE, INSERTION_DEPTH, feed_only};
+use tools::experiment::demo::models::feed_only;
+use tools::experiment::demo::{DEPTH_TOLERANCE, INSERTION_DEPTH};
 
 #[derive(Parser)]
 #[command(about = "Calibrate the arm's stiffness and damping on the paper's Figs. 12-13")]

@@ -189,7 +189,7 @@ pub enum Controller {
 /// The delay check's cap on `cell` at a gain margin of 2: lateral (m/s per N) and tilt
 /// (rad/s per N·m).
 pub fn cap(cell: &VirtualCell) -> Result<(f64, f64), CalibrationError> {
-    let settings = crate::experiment::demo::cell_loop(cell, 2.0).map_err(Box::new)?;
+    let settings = crate::experiment::demo::models::cell_loop(cell, 2.0).map_err(Box::new)?;
     let (loops, margin) = settings.loops()?;
     let cap = host::delay_check::derived_cap(&loops, margin)?;
     Ok((cap.linear, cap.angular))

@@ -13,10 +13,7 @@
 use std::path::PathBuf;
 use std::time::Instant;
 
-use host::controller::InsertionSettings;
-
 use crate::cell::cell_file::VirtualCell;
-use crate::cell::misalignment::CONDITIONS;
 use crate::cell::physics::geometry::Geometry;
 use crate::cell::robot::RobotProfile;
 
@@ -134,33 +131,6 @@ impl Default for TaskOverrides {
     }
 }
 
-impl TaskOverrides {
-    fn apply(&self, s: &mut InsertionSettings) {
-        s.jam_time *= self.jam_time_scale;
-        if let Some(limit) = self.force_limit {
-            s.supervisor.max_force = limit;
-        }
-    }
-
-    /// What the header says of them ("" when none).
-    fn text(&self) -> String {
-        let mut parts = Vec::new();
-        if self.jam_time_scale != 1.0 {
-            parts.push(format!("jam time ×{}", self.jam_time_scale));
-        }
-        if let Some(limit) = self.force_limit {
-            parts.push(format!("force limit {limit} N"));
-        }
-        match parts.is_empty() {
-            true => String::new(),
-            false => format!(
-                "Task changed from the paper's settings: {}.\n",
-                parts.join(", ")
-            ),
-        }
-    }
-}
-
 impl Default for DemoOptions {
     fn default() -> Self {
         Self {
@@ -224,36 +194,12 @@ pub fn run(options: &DemoOptions) -> Result<DemoReport, Error> {
     let models = models::teach_models(options)?;
     let teach_time = started.elapsed().as_secs_f64();
 
+    let table = table::run_all(&models, options)?;
+    let (markdown, files) = report::write(&models, &table.rows, &table.sweeps, options)?;
     println!(
-        "\n== insertion: {} trials per condition and controller, misalignment {}, robot {}, {} jobs",
-        options.trials,
-        options.cell.draw.name(),
-        options.cell.robot.name(),
-        options.jobs
-    );
-    let sweep_points = (table::CLEARANCES.len() + table::FRICTIONS.len()) as u64;
-    let total = (CONDITIONS.len() * table::CONTROLLERS.len()) as u64 * options.trials
-        + sweep_points * options.sweep_trials;
-    let bar = table::trial_bar(options.progress, total);
-    let trial_start = Instant::now();
-    let rows = table::run_table(&models, options, &bar)?;
-    let sweeps = table::run_sweeps(&models, options, &bar)?;
-    bar.finish_and_clear();
-    let trial_time = trial_start.elapsed().as_secs_f64();
-
-    let mut markdown = report::markdown(
-        &rows,
-        options,
-        &models.derived_feed,
-        models.taught.components,
-    );
-    if !sweeps.is_empty() {
-        markdown.push_str(&report::sweep_markdown(&sweeps, &options.cell.physics));
-    }
-    println!("\n{markdown}");
-    let files = report::write_outputs(&models, &rows, &sweeps, &markdown, options)?;
-    println!(
-        "teaching {teach_time:.1} s, {total} trials {trial_time:.1} s, total {:.1} s; wrote {}",
+        "teaching {teach_time:.1} s, {} trials {:.1} s, total {:.1} s; wrote {}",
+        table.total,
+        table.time,
         started.elapsed().as_secs_f64(),
         files
             .iter()
@@ -262,11 +208,11 @@ pub fn run(options: &DemoOptions) -> Result<DemoReport, Error> {
             .join(", ")
     );
     Ok(DemoReport {
-        rows,
-        sweeps,
+        rows: table.rows,
+        sweeps: table.sweeps,
         markdown,
         teach_time,
-        trial_time,
+        trial_time: table.time,
         files,
     })
 }

@@ -12,12 +12,54 @@ use crate::experiment::trials::{self, CellTrial};
 
 use super::models::Models;
 use super::table::{CAPPED, CONTROLLERS, Row, SweepPoint};
-use super::{DemoError, DemoOptions, Error, INSERTION_DEPTH, capture_range};
+use super::{DemoError, DemoOptions, Error, INSERTION_DEPTH, TaskOverrides, capture_range};
 
 fn plot_error(path: &Path) -> impl FnOnce(String) -> DemoError + '_ {
     move |reason| DemoError::Plot {
         path: path.to_path_buf(),
         reason,
+    }
+}
+
+/// The table in Markdown (the sweeps' below it), printed, then written with the JSON and
+/// the figures into `options.out`: the Markdown and the files written.
+pub(super) fn write(
+    models: &Models,
+    rows: &[Row],
+    sweeps: &[SweepPoint],
+    options: &DemoOptions,
+) -> Result<(String, Vec<PathBuf>), Error> {
+    let mut markdown = markdown(
+        rows,
+        options,
+        &models.derived_feed,
+        models.taught.components,
+    );
+    if !sweeps.is_empty() {
+        markdown.push_str(&sweep_markdown(sweeps, &options.cell.physics));
+    }
+    println!("\n{markdown}");
+    let files = write_outputs(models, rows, sweeps, &markdown, options)?;
+    Ok((markdown, files))
+}
+
+impl TaskOverrides {
+    /// What the header says of them ("" when none).
+    pub(super) fn text(&self) -> String {
+        let mut parts = Vec::new();
+        if self.jam_time_scale != 1.0 {
+            parts.push(format!("jam time ×{}", self.jam_time_scale));
+        }
+        if let Some(limit) = self.force_limit {
+            parts.push(format!("force limit {limit} N"));
+        }
+        match parts.is_empty() {
+            true => String::new(),
+            false => format!(
+                "Task changed from the paper's settings: {}.\n",
+                parts.join(", ")
+            ),
+        }
     }
 }
 
@@ -103,7 +145,7 @@ fn header(options: &DemoOptions, derived_feed: &FeedLaw, components: usize) -> S
 }
 
 /// The table: our rows, then the paper's, and the largest depth gap.
-pub(super) fn markdown(
+fn markdown(
     rows: &[Row],
     options: &DemoOptions,
     derived_feed: &FeedLaw,
@@ -194,7 +236,7 @@ fn bounds(c: &Condition, draw: MisalignmentDraw) -> String {
 }
 
 /// The sweeps as a second table.
-pub(super) fn sweep_markdown(sweeps: &[SweepPoint], cell: &CellConfig) -> String {
+fn sweep_markdown(sweeps: &[SweepPoint], cell: &CellConfig) -> String {
     let mut md = format!(
         "\nBeyond the paper: condition (a), {}, one parameter changed (nominal: {:.0} µm clearance, μ = {}):\n\n",
         CONTROLLERS[CAPPED],
@@ -383,7 +425,7 @@ fn success_plot(
 
 /// Writes the table (Markdown, JSON) and the figures into `options.out`; the files
 /// written.
-pub(super) fn write_outputs(
+fn write_outputs(
     models: &Models,
     rows: &[Row],
     sweeps: &[SweepPoint],

@@ -1,12 +1,14 @@
 //! Running Table I: every condition with every controller, each controller's task
 //! settings, and the clearance and friction sweeps beyond the paper.
 
+use std::time::Instant;
+
 use host::controller::{FeedSchedule, InsertionSettings, SearchSettings};
 use indicatif::{ProgressBar, ProgressStyle};
 use shared::admittance::FeedLaw;
 use shared::gmr::CellGmr;
 
-use crate::cell::misalignment::{Condition, MisalignmentDraw};
+use crate::cell::misalignment::{CONDITIONS, Condition, MisalignmentDraw};
 use crate::cell::physics::sim::CellConfig;
 use crate::cell::robot::RobotProfile;
 use crate::experiment::trials::{self, CellTrial, Summary, misalignment};
@@ -146,6 +148,51 @@ fn run_condition(
         trial
     })?;
     results.into_iter().collect()
+}
+
+/// Table I's rows and the sweeps' points, as [`run_all`] ran them.
+pub(super) struct TableRun {
+    pub(super) rows: Vec<Row>,
+    pub(super) sweeps: Vec<SweepPoint>,
+    /// Trials run.
+    pub(super) total: u64,
+    /// Wall time of the trials, s.
+    pub(super) time: f64,
+}
+
+/// Runs Table I and the sweeps with a progress bar, saying what it runs.
+pub(super) fn run_all(models: &Models, options: &DemoOptions) -> Result<TableRun, Error> {
+    println!(
+        "\n== insertion: {} trials per condition and controller, misalignment {}, robot {}, {} jobs",
+        options.trials,
+        options.cell.draw.name(),
+        options.cell.robot.name(),
+        options.jobs
+    );
+    let sweep_points = (CLEARANCES.len() + FRICTIONS.len()) as u64;
+    let total = (CONDITIONS.len() * CONTROLLERS.len()) as u64 * options.trials
+        + sweep_points * options.sweep_trials;
+    let bar = trial_bar(options.progress, total);
+    let trial_start = Instant::now();
+    let rows = run_table(models, options, &bar)?;
+    let sweeps = run_sweeps(models, options, &bar)?;
+    bar.finish_and_clear();
+    let trial_time = trial_start.elapsed().as_secs_f64();
+    Ok(TableRun {
+        rows,
+        sweeps,
+        total,
+        time: trial_time,
+    })
+}
+
+impl TaskOverrides {
+    fn apply(&self, s: &mut InsertionSettings) {
+        s.jam_time *= self.jam_time_scale;
+        if let Some(limit) = self.force_limit {
+            s.supervisor.max_force = limit;
+        }
+    }
 }
 
 /// A progress bar over `total` trials, hidden unless asked for.

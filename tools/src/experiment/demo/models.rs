@@ -159,21 +159,27 @@ pub(super) fn teach_models(options: &DemoOptions) -> Result<Models, Error> {
         paper_feed.feed_speed * 1e3,
         paper_feed.admittance() * 1e3
     );
-    let out = &options.out;
-    let single = save(
-        &out.join("model-single.json"),
+    // Each model held to the loop's check and saved (`save` refuses one that fails
+    // Theorem 1).
+    let held =
+        |file: &str, provenance: &str, mixture: &[JointGaussian]| -> Result<CellGmr, Error> {
+            let held = hold_to_check(mixture, cap, &derived_feed, &loop_settings)?;
+            save(&options.out.join(file), provenance, held.mixture)
+        };
+    let single = held(
+        "model-single.json",
         "one component fitted to the same samples, within the loop's admittance cap: the best constant admittance",
-        hold_to_check(&single, cap, &derived_feed, &loop_settings)?.mixture,
+        &single,
     )?;
-    let capped = save(
-        &out.join("model-capped.json"),
+    let capped = held(
+        "model-capped.json",
         "the learned model within the loop's admittance cap",
-        hold_to_check(&taught.recorded.mixture, cap, &derived_feed, &loop_settings)?.mixture,
+        &taught.recorded.mixture,
     )?;
-    let intended = save(
-        &out.join("model-intended-capped.json"),
+    let intended = held(
+        "model-intended-capped.json",
         "the model learned from the intended velocity within the loop's admittance cap",
-        hold_to_check(&taught.intended.mixture, cap, &derived_feed, &loop_settings)?.mixture,
+        &taught.intended.mixture,
     )?;
     let (capped_check, text) = host::report::delay(&capped, &derived_feed, &loop_settings)?;
     println!(

@@ -5,7 +5,7 @@
 //! calibrated on the paper's Figs. 12–13: its trials take seconds).
 
 use tools::cell::misalignment::CONDITIONS;
-use tools::experiment::demo::table::CONTROLLERS;
+use tools::experiment::demo::models::CONTROLLERS;
 use tools::experiment::demo::{DemoOptions, run};
 
 #[test]

@@ -10,8 +10,8 @@ use crate::cell::misalignment::{CONDITIONS, Condition, MisalignmentDraw};
 use crate::cell::physics::sim::CellConfig;
 use crate::experiment::trials::{self, CellTrial};
 
-use super::models::Models;
-use super::table::{CAPPED, CONTROLLERS, Row, SweepPoint};
+use super::models::{CONTROLLERS, Models};
+use super::table::{CAPPED, Row, SweepPoint};
 use super::{DemoError, DemoOptions, Error, INSERTION_DEPTH, TaskOverrides, capture_range};
 
 fn plot_error(path: &Path) -> impl FnOnce(String) -> DemoError + '_ {

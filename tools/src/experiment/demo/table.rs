@@ -13,29 +13,8 @@ use crate::cell::physics::sim::CellConfig;
 use crate::cell::robot::RobotProfile;
 use crate::experiment::trials::{self, CellTrial, Summary, misalignment};
 
-use super::models::Models;
+use super::models::{CONTROLLERS, Models};
 use super::{DemoError, DemoOptions, Error, INSERTION_DEPTH, TaskOverrides, capture_range};
-
-/// The controllers every condition runs, in the table's order. Two run the paper's
-/// feed law as the paper ran it (10 mm/s, stopping at 20 N): the feed alone and the
-/// model as learned. The others run the feed the delay check derives for the run's
-/// loop (`host::delay_check::derived_feed`: the paper's stop force, the speed lowered
-/// until the feed row passes). The last two are beyond the paper: the capped model
-/// with a feed scheduled by depth at its own speeds ([`FeedSchedule::FAST`], which the
-/// feed row does not hold), and with a spiral search when the tip lands on the top
-/// face ([`SearchSettings::CHAMFER_1MM`]). The intended-velocity model is beyond the
-/// paper too: fitted to the same logs with the hand's give removed
-/// (`host::learn::intent`), capped as the capped model.
-pub const CONTROLLERS: [&str; 8] = [
-    "feed only, the paper's feed",
-    "feed only, derived feed",
-    "constant admittance (K = 1, capped), derived feed",
-    "learned GMR, as learned, the paper's feed",
-    "learned GMR, capped, derived feed",
-    "learned GMR from the intended velocity, capped, derived feed",
-    "learned GMR, capped, scheduled feed",
-    "learned GMR, capped, spiral search, derived feed",
-];
 
 /// The index in [`CONTROLLERS`] of the capped model on the derived feed (the sweeps'
 /// controller and the one Figs. 12–13 show).

@@ -1,8 +1,8 @@
 //! The critical lateral admittance of four robot loops against a stiff contact
 //! (`cargo run --release -p host --example delay_figures`), beside the paper's feed
 //! gain and the virtual cell's hand-set cap; docs/controller.md quotes the output.
-use host::delay_check::{DelayError, LoopProfile, critical_gain};
-use host::loop_settings::ArmSettings;
+use host::check::delay_check::{DelayError, LoopProfile, critical_gain};
+use host::check::loop_settings::ArmSettings;
 
 fn main() -> Result<(), DelayError> {
     let k = 5e5; // N/m, the stiff default mount (docs/cell-parameters.md: chain ~8e5)

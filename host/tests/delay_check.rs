@@ -6,7 +6,7 @@
 
 use std::f64::consts::{PI, TAU};
 
-use host::delay_check::{
+use host::check::delay_check::{
     ArmDynamics, AxisLoop, CellLoops, DelayError, GainMargin, JacobianProbe, LoopProfile,
     StiffnessRange, check, critical_gain, derived_cap, derived_feed, spectral_radius,
 };

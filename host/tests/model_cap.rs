@@ -40,9 +40,10 @@ fn passes_the_runs_check(model: &Path, cell: &Path) -> bool {
     let config = RunConfig::load(cell).unwrap();
     let loop_settings = config.delay().unwrap();
     let (loops, margin) = loop_settings.loops().unwrap();
-    let feed = host::delay_check::derived_feed(&loops, margin, config.checked_feed()).unwrap();
+    let feed =
+        host::check::delay_check::derived_feed(&loops, margin, config.checked_feed()).unwrap();
     let gmr = ModelFile::load(model).unwrap().compile(model).unwrap();
-    host::report::delay(&gmr, &feed, &loop_settings)
+    host::check::report::delay(&gmr, &feed, &loop_settings)
         .unwrap()
         .0
         .holds()

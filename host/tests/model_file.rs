@@ -2,8 +2,8 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)] // a test fails by panicking
 mod common;
 
+use host::check::report::{self, StabilitySettings};
 use host::model::{ModelError, ModelFile, synthetic_mixture};
-use host::report::{self, StabilitySettings};
 use shared::admittance::FeedLaw;
 use shared::gmr::JointGaussian;
 

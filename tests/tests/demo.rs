@@ -119,10 +119,10 @@ fn a_reduced_demo_runs_end_to_end_and_writes_its_report() {
         let gmr = host::model::ModelFile::load(&path)
             .and_then(|m| m.compile(&path))
             .expect("a model the cell can run");
-        let (stability, _) = host::report::stability(
+        let (stability, _) = host::check::report::stability(
             &gmr,
             &shared::admittance::FeedLaw::default(),
-            &host::report::StabilitySettings::default(),
+            &host::check::report::StabilitySettings::default(),
         );
         assert!(stability.holds(), "{name} passes Theorem 1");
     }

@@ -1,4 +1,4 @@
-//! The delay-aware check (`host::delay_check`) against the virtual cell's own contact
+//! The delay-aware check (`host::check::delay_check`) against the virtual cell's own contact
 //! physics, both ways: a lateral admittance the check passes settles against a peg
 //! held in the bore, one it refuses rings and grows. The loop here is the check's: the
 //! admittance of the sensed lateral force each cycle, integrated into the commanded
@@ -20,7 +20,7 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)] // a test fails by panicking
 use std::collections::VecDeque;
 
-use host::delay_check::{
+use host::check::delay_check::{
     AxisLoop, CellLoops, GainMargin, LoopProfile, StiffnessRange, critical_gain, derived_feed,
 };
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};

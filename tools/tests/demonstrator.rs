@@ -2,11 +2,11 @@
 //! state, holding the HDD in a hand with mass, stiffness and damping, inserts the peg
 //! in the physics; what the rig records goes through the learning pipeline, and the
 //! fit recovers the skill's character.
+use host::check::report::StabilitySettings;
 use host::learn::gmm::{self, FitOptions};
 use host::learn::pipeline::process;
 use host::learn::structure::theorem1_structure;
 use host::learn::{align_demonstrations, normalise_in_time};
-use host::report::StabilitySettings;
 use shared::admittance::FeedLaw;
 use shared::frames::{Tip, Wrench};
 use shared::gmr::CellGmr;

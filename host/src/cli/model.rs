@@ -4,9 +4,9 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use clap::{Args, Subcommand};
-use host::loop_settings::LoopSettings;
+use host::check::loop_settings::LoopSettings;
+use host::check::report::{self, StabilitySettings};
 use host::model::{CompiledModel, ModelFile, synthetic_mixture};
-use host::report::{self, StabilitySettings};
 use shared::admittance::FeedLaw;
 
 use super::CliResult;
@@ -145,9 +145,9 @@ fn cap_model(path: &Path, config_path: &Path, out: &Path) -> CliResult {
     let config = host::controller::config::RunConfig::load(config_path)?;
     let loop_settings = config.delay()?;
     let (loops, margin) = loop_settings.loops()?;
-    let cap = host::delay_check::derived_cap(&loops, margin)?;
+    let cap = host::check::delay_check::derived_cap(&loops, margin)?;
     let feed = config.checked_feed();
-    let derived = host::delay_check::derived_feed(&loops, margin, feed)?;
+    let derived = host::check::delay_check::derived_feed(&loops, margin, feed)?;
     println!(
         "the loop of {} allows at most {:.4} mm/s/N lateral and {:.3} °/s/N·m tilt (gain margin {:.2})",
         config_path.display(),
@@ -171,7 +171,7 @@ fn cap_model(path: &Path, config_path: &Path, out: &Path) -> CliResult {
         )
     };
     println!("{feed_note}");
-    let held = host::capping::hold_to_check(&file.mixture, cap, &derived, &loop_settings)?;
+    let held = host::check::capping::hold_to_check(&file.mixture, cap, &derived, &loop_settings)?;
     let cuts = held.cuts();
     for cut in &cuts {
         println!("  {cut}");

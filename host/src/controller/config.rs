@@ -17,7 +17,7 @@ use super::insertion::{FeedSchedule, InsertionSettings};
 use super::realtime::RealtimeSettings;
 use super::search::SearchSettings;
 use super::supervisor::{StartPose, SupervisorLimits};
-use crate::report::StabilitySettings;
+use crate::check::report::StabilitySettings;
 use crate::stream_motion::ClientConfig;
 use crate::stream_motion::rules::BUFFER_CAPACITY;
 
@@ -54,9 +54,9 @@ pub struct RunConfig {
     #[serde(default)]
     pub stability: Option<StabilityConfig>,
     /// `[delay]`: the robot loop the delay-aware check models; optional (the J519
-    /// preset at `robot.cycle_ms`: `crate::loop_settings::LoopSettings::j519`).
+    /// preset at `robot.cycle_ms`: `crate::check::loop_settings::LoopSettings::j519`).
     #[serde(default)]
-    pub delay: Option<crate::loop_settings::LoopSettings>,
+    pub delay: Option<crate::check::loop_settings::LoopSettings>,
     /// `[schedule]`: a feed speed by depth instead of `[feed]`'s one speed (beyond the
     /// paper); optional, off.
     #[serde(default)]
@@ -746,10 +746,11 @@ impl RunConfig {
     /// robot's cycle.
     pub fn delay(
         &self,
-    ) -> Result<crate::loop_settings::LoopSettings, crate::delay_check::DelayError> {
+    ) -> Result<crate::check::loop_settings::LoopSettings, crate::check::delay_check::DelayError>
+    {
         match self.delay {
             Some(d) => Ok(d),
-            None => crate::loop_settings::LoopSettings::j519(self.robot.cycle_ms),
+            None => crate::check::loop_settings::LoopSettings::j519(self.robot.cycle_ms),
         }
     }
 
@@ -1034,7 +1035,7 @@ mod tests {
                    ki_linear_n_per_m = 1.0\nki_angular_nm_per_rad = 1.0\n";
         let c = parse(&format!("{EXAMPLE}\n{arm}")).expect("valid");
         let delay = c.delay().expect("a loop");
-        let paper = crate::loop_settings::LoopSettings::paper().expect("preset");
+        let paper = crate::check::loop_settings::LoopSettings::paper().expect("preset");
         assert_eq!(delay.arm, paper.arm);
         let (loops, _) = delay.loops().expect("valid loops");
         assert_eq!(
@@ -1049,7 +1050,10 @@ mod tests {
         );
         let c = parse(&format!("{EXAMPLE}\n{both}")).expect("parses");
         let refused = c.delay().and_then(|d| d.loops().map(|_| ()));
-        assert_eq!(refused, Err(crate::delay_check::DelayError::ArmAndServo));
+        assert_eq!(
+            refused,
+            Err(crate::check::delay_check::DelayError::ArmAndServo)
+        );
         let typo = arm.replace("mass_kg", "mass_kgg");
         assert!(error(&format!("{EXAMPLE}\n{typo}")).contains("mass_kgg"));
     }

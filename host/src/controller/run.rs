@@ -60,7 +60,7 @@ pub enum RunError {
     },
     /// The `[delay]` loop cannot be checked.
     #[error("[delay]: {0}")]
-    Delay(#[from] crate::delay_check::DelayError),
+    Delay(#[from] crate::check::delay_check::DelayError),
     /// The sensor could not be opened, or its bias not loaded or taken.
     #[error("sensor: {0}")]
     Sensor(#[from] SensorError),
@@ -193,9 +193,9 @@ pub fn check_model(
     )?;
     writeln!(out, "provenance: {}", file.provenance)?;
     let feed = config.checked_feed();
-    let (report, text) = crate::report::stability(&gmr, &feed, &config.stability());
+    let (report, text) = crate::check::report::stability(&gmr, &feed, &config.stability());
     write!(out, "{text}")?;
-    let (delay, text) = crate::report::delay(&gmr, &feed, &config.delay()?)?;
+    let (delay, text) = crate::check::report::delay(&gmr, &feed, &config.delay()?)?;
     write!(out, "{text}")?;
     let failed = match (report.holds(), delay.holds()) {
         (true, true) => None,

@@ -9,8 +9,8 @@ use std::path::Path;
 use toml_edit::{Array, DocumentMut, Item, Table, Value};
 
 use super::Identified;
+use crate::check::loop_settings::LoopSettings;
 use crate::controller::config::RunConfig;
-use crate::loop_settings::LoopSettings;
 
 /// Why the file was not updated (it is unchanged).
 #[derive(Debug, thiserror::Error)]
@@ -266,7 +266,7 @@ mod tests {
     #[test]
     fn an_arm_profile_and_a_file_that_is_not_toml_are_refused() {
         let preset = parse(EXAMPLE).delay().expect("the preset");
-        let arm = crate::loop_settings::LoopSettings::paper().expect("the paper preset");
+        let arm = crate::check::loop_settings::LoopSettings::paper().expect("the paper preset");
         assert!(matches!(
             with_identified(EXAMPLE, &arm, &measured(), "cell.toml"),
             Err(WriteError::ArmProfile { .. })

@@ -76,7 +76,7 @@ pub fn theorem1_structure(mixture: &[JointGaussian]) -> Result<Vec<JointGaussian
 }
 
 /// The largest lateral and tilt admittance a model may keep, as the delay-aware check
-/// derives it for the robot's loop (`crate::delay_check::derived_cap`); an infinite
+/// derives it for the robot's loop (`crate::check::delay_check::derived_cap`); an infinite
 /// entry caps nothing.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct AdmittanceCap {
@@ -332,10 +332,10 @@ mod tests {
             (s_lin * s_ang).sqrt() * f64::from(a0[(0, 4)])
         ));
         assert!(gmr.component(0).expect("one").preload().norm() < 1e-9);
-        let (report, _) = crate::report::stability(
+        let (report, _) = crate::check::report::stability(
             &gmr,
             &shared::admittance::FeedLaw::default(),
-            &crate::report::StabilitySettings::default(),
+            &crate::check::report::StabilitySettings::default(),
         );
         assert!(report.holds(), "Theorem 1 after the cap");
         // A cap the damper is already within changes nothing.

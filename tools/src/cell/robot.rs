@@ -13,8 +13,8 @@
 
 use std::time::Duration;
 
+use host::check::loop_settings::ArmSettings;
 use host::controller::{STREAM_MOTION_JERK, TORQUE_LEVEL_JERK};
-use host::loop_settings::ArmSettings;
 
 use crate::cell::physics::arm::VelocityPi;
 use crate::cell::physics::sim::{ArmStructure, CellConfig, Drive, JointParams, ServoParams};
@@ -49,7 +49,7 @@ pub enum RobotProfile {
 ///   reflected motor inertia is of order a few to tens of kg, the heavy end pessimistic
 ///   for the first contact; its rotational inertia 0.05 kg·m² (10 kg at 70 mm), as heavy;
 /// - `K_P` by [P]'s rule "we can choose K_P = K_d^T" with the stability report's K_d,
-///   and `K_I` the report's (`host::report::StabilitySettings`, *assumed*: [P] gives no
+///   and `K_I` the report's (`host::check::report::StabilitySettings`, *assumed*: [P] gives no
 ///   K_d; Theorem 1 asks only `K_I ≻ 0`).
 pub fn paper_arm(cycle: f64) -> VelocityPi {
     let arm = ArmSettings::paper();

@@ -137,7 +137,7 @@ pub enum CalibrationError {
     #[error("the loop of a calibration cell: {0}")]
     Loop(#[from] Box<crate::experiment::demo::DemoError>),
     #[error("the delay check of a calibration cell: {0}")]
-    Check(#[from] host::delay_check::DelayError),
+    Check(#[from] host::check::delay_check::DelayError),
 }
 
 /// One point of the calibration's grid: the arm's stiffness and damping ratio, each
@@ -191,7 +191,7 @@ pub enum Controller {
 pub fn cap(cell: &VirtualCell) -> Result<(f64, f64), CalibrationError> {
     let settings = crate::experiment::demo::models::cell_loop(cell, 2.0).map_err(Box::new)?;
     let (loops, margin) = settings.loops()?;
-    let cap = host::delay_check::derived_cap(&loops, margin)?;
+    let cap = host::check::delay_check::derived_cap(&loops, margin)?;
     Ok((cap.linear, cap.angular))
 }
 

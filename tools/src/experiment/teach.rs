@@ -12,13 +12,13 @@
 //! would be.
 use std::path::{Path, PathBuf};
 
+use host::check::report::{self, StabilitySettings};
 use host::learn::eval::Errors;
 use host::learn::gmm::FitOptions;
 use host::learn::intent::{self, HandCompliance};
 use host::learn::joint::JointSample;
 use host::model::ModelFile;
 use host::record::Log;
-use host::report::{self, StabilitySettings};
 use host::teach::{Components, LearnOptions, TimeBase, contact_samples, learn, prepare};
 use shared::admittance::FeedLaw;
 use shared::gmr::CellGmr;

@@ -61,10 +61,10 @@ pub enum DemoError {
     Json(#[from] serde_json::Error),
     /// The delay-aware check of the run's loop.
     #[error("the delay check: {0}")]
-    Delay(#[from] host::delay_check::DelayError),
+    Delay(#[from] host::check::delay_check::DelayError),
     /// A model could not be held to the loop's check.
     #[error(transparent)]
-    Cap(#[from] host::capping::CapError),
+    Cap(#[from] host::check::capping::CapError),
     /// Drawing a figure.
     #[error("drawing {}: {reason}", path.display())]
     Plot {
@@ -93,7 +93,7 @@ pub struct DemoOptions {
     /// Trials run at once.
     pub jobs: usize,
     /// Gain margin the capped models keep in the delay-aware check of the run's own
-    /// loop (2: 6 dB; `host::delay_check`).
+    /// loop (2: 6 dB; `host::check::delay_check`).
     pub gain_margin: f64,
     /// Trials per point of the clearance and friction sweeps (0: no sweeps).
     pub sweep_trials: u64,

@@ -3,9 +3,9 @@
 
 use std::path::Path;
 
-use host::capping::hold_to_check;
+use host::check::capping::hold_to_check;
+use host::check::loop_settings::LoopSettings;
 use host::controller::FeedSchedule;
-use host::loop_settings::LoopSettings;
 use host::model::ModelFile;
 use nalgebra::SMatrix;
 use shared::admittance::FeedLaw;
@@ -20,7 +20,7 @@ use super::{DemoError, DemoOptions, Error};
 /// The controllers every condition runs, in the table's order. Two run the paper's
 /// feed law as the paper ran it (10 mm/s, stopping at 20 N): the feed alone and the
 /// model as learned. The others run the feed the delay check derives for the run's
-/// loop (`host::delay_check::derived_feed`: the paper's stop force, the speed lowered
+/// loop (`host::check::delay_check::derived_feed`: the paper's stop force, the speed lowered
 /// until the feed row passes). The last two are beyond the paper: the capped model
 /// with a feed scheduled by depth at its own speeds ([`FeedSchedule::FAST`], which the
 /// feed row does not hold), and with a spiral search when the tip lands on the top
@@ -101,10 +101,10 @@ fn save(path: &Path, provenance: &str, mixture: Vec<JointGaussian>) -> Result<Ce
     let model = ModelFile::new(provenance, mixture);
     model.save(path)?;
     let gmr = model.compile(path)?;
-    let (report, _) = host::report::stability(
+    let (report, _) = host::check::report::stability(
         &gmr,
         &shared::admittance::FeedLaw::default(),
-        &host::report::StabilitySettings::default(),
+        &host::check::report::StabilitySettings::default(),
     );
     if !report.holds() {
         return Err(DemoError::Unstable(format!(
@@ -145,13 +145,13 @@ pub(super) fn teach_models(options: &DemoOptions) -> Result<Models, Error> {
     // lateral and the tilt admittance, from the delay-aware check, not set by hand.
     let loop_settings = cell_loop(&options.cell, options.gain_margin)?;
     let (loops, margin) = loop_settings.loops()?;
-    let cap = host::delay_check::derived_cap(&loops, margin)?;
+    let cap = host::check::delay_check::derived_cap(&loops, margin)?;
     let paper_feed = FeedLaw::default();
-    let derived_feed = host::delay_check::derived_feed(&loops, margin, paper_feed)?;
+    let derived_feed = host::check::delay_check::derived_feed(&loops, margin, paper_feed)?;
     let pooled = learn_options(1, teach_options.reg_covar, options.seed);
     let single = host::teach::learn(&taught.recorded.samples, &pooled, &mut |_| {})?.mixture;
     let (as_learned, text) =
-        host::report::delay(&taught.recorded.gmr, &paper_feed, &loop_settings)?;
+        host::check::report::delay(&taught.recorded.gmr, &paper_feed, &loop_settings)?;
     println!(
         "\nthe learned model on {}:\n{text}",
         options.cell.robot.name()
@@ -201,7 +201,7 @@ pub(super) fn teach_models(options: &DemoOptions) -> Result<Models, Error> {
         "the model learned from the intended velocity within the loop's admittance cap",
         &taught.intended.mixture,
     )?;
-    let (capped_check, text) = host::report::delay(&capped, &derived_feed, &loop_settings)?;
+    let (capped_check, text) = host::check::report::delay(&capped, &derived_feed, &loop_settings)?;
     println!(
         "\nthe capped model (model-capped.json) on the derived feed {} the delay check:\n{text}",
         if capped_check.holds() {
@@ -215,10 +215,10 @@ pub(super) fn teach_models(options: &DemoOptions) -> Result<Models, Error> {
         feed_speed: FeedSchedule::FAST.max_speed(paper_feed.feed_speed),
         ..paper_feed
     };
-    let (fast_report, _) = host::report::stability(
+    let (fast_report, _) = host::check::report::stability(
         &capped,
         &fast_feed,
-        &host::report::StabilitySettings::default(),
+        &host::check::report::StabilitySettings::default(),
     );
     if !fast_report.holds() {
         return Err(DemoError::Unstable(

@@ -9,7 +9,7 @@ use shared::frames::{Tip, Wrench};
 use shared::gmr::CellGmr;
 use shared::stability::{self, Condition, StabilityReport};
 
-pub use crate::loop_settings::StabilitySettings;
+pub use crate::check::loop_settings::StabilitySettings;
 
 fn verdict(c: &Condition) -> &'static str {
     if c.holds { "holds" } else { "FAILS" }
@@ -146,20 +146,21 @@ pub fn probes(gmr: &CellGmr, feed: &FeedLaw) -> String {
 }
 
 /// The delay-aware check of a compiled model and its feed law against `loop_settings`
-/// ([`crate::delay_check::check`]), its Jacobian sampled at every component's mean
+/// ([`crate::check::delay_check::check`]), its Jacobian sampled at every component's mean
 /// wrench, and its text (printed beside Theorem 1's).
 pub fn delay(
     gmr: &CellGmr,
     feed: &FeedLaw,
-    loop_settings: &crate::loop_settings::LoopSettings,
-) -> Result<(crate::delay_check::DelayReport, String), crate::delay_check::DelayError> {
+    loop_settings: &crate::check::loop_settings::LoopSettings,
+) -> Result<(crate::check::delay_check::DelayReport, String), crate::check::delay_check::DelayError>
+{
     let (loops, margin) = loop_settings.loops()?;
     let probes: Vec<Wrench<Tip>> = gmr
         .components()
         .map(|c| Wrench::from_array(c.mean_wrench()))
         .collect();
-    let probe = crate::delay_check::JacobianProbe::new(&probes);
-    let report = crate::delay_check::check(gmr, feed, Some(&probe), &loops, margin)?;
+    let probe = crate::check::delay_check::JacobianProbe::new(&probes);
+    let report = crate::check::delay_check::check(gmr, feed, Some(&probe), &loops, margin)?;
     let text = report.to_string();
     Ok((report, text))
 }

@@ -8,10 +8,10 @@
 use shared::admittance::FeedLaw;
 use shared::gmr::{CellGmr, CompileError, JointGaussian};
 
-use crate::delay_check::{BlockVerdict, DelayError};
+use crate::check::delay_check::{BlockVerdict, DelayError};
+use crate::check::loop_settings::LoopSettings;
 use crate::learn::joint::FitError;
 use crate::learn::structure::{AdmittanceCap, cap_each};
-use crate::loop_settings::LoopSettings;
 
 /// Why a model could not be held to the check.
 #[derive(Debug, thiserror::Error)]
@@ -81,7 +81,8 @@ pub fn hold_to_check(
     let mut held = cap_each(mixture, &caps)?;
     let mut holds = false;
     for _ in 0..8 {
-        let (report, _) = crate::report::delay(&CellGmr::compile(&held)?, feed, loop_settings)?;
+        let (report, _) =
+            crate::check::report::delay(&CellGmr::compile(&held)?, feed, loop_settings)?;
         if report.holds() {
             holds = true;
             break;
@@ -124,7 +125,7 @@ pub fn hold_to_check(
     }
     if !holds {
         // The last round's caps, checked.
-        holds = crate::report::delay(&CellGmr::compile(&held)?, feed, loop_settings)?
+        holds = crate::check::report::delay(&CellGmr::compile(&held)?, feed, loop_settings)?
             .0
             .holds();
     }

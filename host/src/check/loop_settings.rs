@@ -1,14 +1,14 @@
-//! The robot loop a model is checked against beyond Theorem 1 ([`crate::delay_check`]),
+//! The robot loop a model is checked against beyond Theorem 1 ([`crate::check::delay_check`]),
 //! as a cell file and the command line give it: a few numbers in the units a robot
 //! engineer measures, and named presets with the source of each number.
 
 use serde::Deserialize;
 
-use crate::controller::{STREAM_MOTION_JERK, TORQUE_LEVEL_JERK};
-use crate::delay_check::{
+use crate::check::delay_check::{
     ArmDynamics, AxisLoop, CellLoops, DelayError, GainMargin, LoopProfile, StiffnessRange,
     shaping_lag,
 };
+use crate::controller::{STREAM_MOTION_JERK, TORQUE_LEVEL_JERK};
 use nalgebra::{Matrix6, Vector6};
 use shared::stability::LoopGains;
 
@@ -265,7 +265,7 @@ impl LoopSettings {
     pub fn cap_breakdown(&self) -> Result<CapBreakdown, DelayError> {
         let cap = |s: &Self| {
             let (loops, margin) = s.loops()?;
-            crate::delay_check::derived_cap(&loops, margin)
+            crate::check::delay_check::derived_cap(&loops, margin)
         };
         let bare = Self {
             linear_shaping_lag_ms: 0.0,
@@ -314,7 +314,7 @@ mod tests {
         ] {
             let b = s.cap_breakdown().unwrap();
             let (loops, margin) = s.loops().unwrap();
-            let cap = crate::delay_check::derived_cap(&loops, margin).unwrap();
+            let cap = crate::check::delay_check::derived_cap(&loops, margin).unwrap();
             assert_eq!(b.shaping, cap);
             // A lag on top of the same loop never raises the cap.
             assert!(b.shaping.linear <= b.servo.linear && b.shaping.angular <= b.servo.angular);
@@ -332,7 +332,7 @@ mod tests {
                 .unwrap()
                 .loops()
                 .unwrap();
-            crate::delay_check::derived_cap(&loops, margin).unwrap()
+            crate::check::delay_check::derived_cap(&loops, margin).unwrap()
         };
         let (eight, four, paper) = (cap("j519-8ms"), cap("j519-4ms"), cap("paper"));
         assert!(four.linear > eight.linear && paper.linear > four.linear);

@@ -80,7 +80,7 @@ pub fn law_in_contact(path: &Path) -> Result<LawInContact, String> {
     if !log.report.is_clean() {
         return Err(format!("{}: {}", path.display(), log.report.summary()));
     }
-    let samples = host::teach::contact_samples(&log)
+    let samples = host::chain::contact_samples(&log)
         .map_err(|e| format!("{}: no contact phase: {e}", path.display()))?;
     let (mut along, mut total) = (0.0, 0.0);
     let (mut force, mut speed) = (0.0f64, 0.0f64);

@@ -70,7 +70,7 @@ fn teach_writes_a_stable_model_and_reports_the_held_out_error() {
         if !went_in(&log) {
             continue; // the person redid it; teach leaves it out
         }
-        if let Ok(samples) = host::teach::contact_samples(&log) {
+        if let Ok(samples) = host::chain::contact_samples(&log) {
             errors.add(&gmr, &samples);
         }
     }
@@ -85,13 +85,13 @@ fn teach_writes_a_stable_model_and_reports_the_held_out_error() {
     let taught: Vec<std::path::PathBuf> = (1..=8u64)
         .map(|seed| dir.join("demos").join(format!("demo-{seed}.log")))
         .collect();
-    let demos = host::teach::read_demonstrations(&taught);
+    let demos = host::chain::read_demonstrations(&taught);
     // A demonstration that slid in under 0.5 N has no contact phase and is set aside
     // with that reason; nothing else may be.
     assert!(
         demos.skipped.iter().all(|(_, e)| matches!(
             e,
-            host::teach::TeachError::Process(host::learn::pipeline::ProcessError::Trim(
+            host::chain::TeachError::Process(host::learn::pipeline::ProcessError::Trim(
                 host::learn::trim::TrimError::NoContact { .. }
             ))
         )),
@@ -104,13 +104,13 @@ fn teach_writes_a_stable_model_and_reports_the_held_out_error() {
         demos.samples.len()
     );
     let prepared =
-        host::teach::prepare(&demos.samples, host::teach::TimeBase::Resampled).expect("pools");
-    let mut options = host::teach::LearnOptions::default();
+        host::chain::prepare(&demos.samples, host::chain::TimeBase::Resampled).expect("pools");
+    let mut options = host::chain::LearnOptions::default();
     options.fit.components = 3;
     options.fit.em_starts = 2;
     options.fit.em.reg_covar = 1e-3;
     options.fit.em.threads = 1;
-    let learned = host::teach::learn(&prepared.samples, &options, &mut |_| {}).expect("fits");
+    let learned = host::chain::learn(&prepared.samples, &options, &mut |_| {}).expect("fits");
     let refit = dir.join("refit.json");
     learned
         .save("learned: 8 demonstration logs", &refit)
@@ -182,7 +182,7 @@ fn the_model_is_fitted_to_what_the_logs_hold_and_nothing_else() {
         }
     }
     let prepared =
-        host::teach::prepare(&from_bytes, host::teach::TimeBase::Resampled).expect("pools");
+        host::chain::prepare(&from_bytes, host::chain::TimeBase::Resampled).expect("pools");
     assert!(!prepared.samples.is_empty());
     same(&prepared.samples, &taught.recorded.samples, "recorded");
     // The intended velocity too: the hand it removes is estimated from the same bytes.
@@ -194,7 +194,7 @@ fn the_model_is_fitted_to_what_the_logs_hold_and_nothing_else() {
         .map(|d| hand.intended(d, 1000.0))
         .collect();
     let prepared =
-        host::teach::prepare(&intended, host::teach::TimeBase::Resampled).expect("pools");
+        host::chain::prepare(&intended, host::chain::TimeBase::Resampled).expect("pools");
     same(&prepared.samples, &taught.intended.samples, "intended");
 }
 

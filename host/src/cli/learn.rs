@@ -4,6 +4,7 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use clap::Subcommand;
+use host::chain::{self, Components, LearnOptions, TimeBase};
 use host::learn::csv::{self, Table};
 use host::learn::gmm::{self, EmOptions, FitOptions, Progress};
 use host::learn::joint::JointSample;
@@ -11,7 +12,6 @@ use host::learn::regression::Regression64;
 use host::learn::{JOINT_CHANNELS, VELOCITY_CHANNELS, WRENCH_CHANNELS, dtw, eval};
 use host::model::ModelFile;
 use host::parallel::default_threads;
-use host::teach::{self, Components, LearnOptions, TimeBase};
 use shared::frames::{Tip, Wrench};
 use shared::gmr::CELL_CAPACITY;
 
@@ -165,7 +165,7 @@ fn evaluate(model: &Path, logs: &[PathBuf], plot: Option<&Path>) -> CliResult {
     let mut all = eval::Errors::default();
     let mut first: Option<Vec<JointSample>> = None;
     for path in logs {
-        let samples = match teach::contact_samples_of(path) {
+        let samples = match chain::contact_samples_of(path) {
             Ok(s) => s,
             Err(e) => {
                 println!("{}: skipped: {e}", path.display());
@@ -319,11 +319,11 @@ fn read_fit_input(paths: &[PathBuf]) -> Result<Vec<JointSample>, Box<dyn std::er
     match paths {
         [csv] if !is_log(csv) => Ok(read_samples(csv)?),
         _ if paths.iter().all(is_log) => {
-            let demos = teach::read_demonstrations(paths);
+            let demos = chain::read_demonstrations(paths);
             for (path, e) in &demos.skipped {
                 println!("{}: skipped: {e}", path.display());
             }
-            let prepared = teach::prepare(&demos.samples, TimeBase::Resampled)?;
+            let prepared = chain::prepare(&demos.samples, TimeBase::Resampled)?;
             println!(
                 "{} demonstrations, each resampled in time onto {} samples",
                 prepared.demonstrations, prepared.reference_length
@@ -354,7 +354,7 @@ fn fit(
         theorem1_structure,
     };
     let (bar, mut observe) = progress_bar();
-    let learned = teach::learn(&data, &options, &mut observe);
+    let learned = chain::learn(&data, &options, &mut observe);
     bar.finish_and_clear();
     let learned = learned?;
     for (k, score) in learned.bic.iter().flatten() {

@@ -12,6 +12,7 @@
 //! would be.
 use std::path::{Path, PathBuf};
 
+use host::chain::{Components, LearnOptions, TimeBase, contact_samples, learn, prepare};
 use host::check::report::{self, StabilitySettings};
 use host::learn::eval::Errors;
 use host::learn::gmm::FitOptions;
@@ -19,7 +20,6 @@ use host::learn::intent::{self, HandCompliance};
 use host::learn::joint::JointSample;
 use host::model::ModelFile;
 use host::record::Log;
-use host::teach::{Components, LearnOptions, TimeBase, contact_samples, learn, prepare};
 use shared::admittance::FeedLaw;
 use shared::gmr::CellGmr;
 
@@ -54,7 +54,7 @@ pub enum TeachError {
     },
     /// The learning chain.
     #[error(transparent)]
-    Chain(#[from] host::teach::TeachError),
+    Chain(#[from] host::chain::TeachError),
     /// A model file.
     #[error(transparent)]
     Model(#[from] host::model::ModelError),
@@ -467,7 +467,7 @@ pub fn teach(args: &TeachOptions) -> Result<Taught, Error> {
 
     // Beyond the paper: the hand from the taught logs' touches, its give removed.
     let hand = intent::estimate(&processed, RATE_HZ, intent::TOUCH_WINDOW_S)
-        .map_err(host::teach::TeachError::from)?;
+        .map_err(host::chain::TeachError::from)?;
     println!(
         "\nthe hand from the logs' first {} ms of contact ({} windows): lateral stiffness {:.0} N/m, damping {:.1} N·s/m, mass {:.2} kg",
         intent::TOUCH_WINDOW_S * 1e3,

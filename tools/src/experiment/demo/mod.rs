@@ -29,7 +29,7 @@ pub enum DemoError {
     Teach(#[from] crate::experiment::teach::TeachError),
     /// The learning chain (the pooled one-component fit).
     #[error(transparent)]
-    Chain(#[from] host::teach::TeachError),
+    Chain(#[from] host::chain::TeachError),
     /// A model the demo derives (baselines, caps).
     #[error("deriving a model: {0}")]
     Derive(#[from] host::learn::joint::FitError),

@@ -149,7 +149,7 @@ pub(super) fn teach_models(options: &DemoOptions) -> Result<Models, Error> {
     let paper_feed = FeedLaw::default();
     let derived_feed = host::check::delay_check::derived_feed(&loops, margin, paper_feed)?;
     let pooled = learn_options(1, teach_options.reg_covar, options.seed);
-    let single = host::teach::learn(&taught.recorded.samples, &pooled, &mut |_| {})?.mixture;
+    let single = host::chain::learn(&taught.recorded.samples, &pooled, &mut |_| {})?.mixture;
     let (as_learned, text) =
         host::check::report::delay(&taught.recorded.gmr, &paper_feed, &loop_settings)?;
     println!(

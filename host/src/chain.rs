@@ -1,4 +1,5 @@
-//! The one learning chain, from demonstration logs to a model file (docs/learning.md):
+//! The learning chain, logs → model: the one chain from demonstration logs to a model
+//! file (docs/learning.md), above `record` (it reads the logs) and `learn` (its steps):
 //!
 //! 1. each log read back and processed with the geometry its header records
 //!    ([`contact_samples`]: clock fit, resampling, smoothing, tip transform, trim);

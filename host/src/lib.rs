@@ -3,11 +3,13 @@
 //! model file (`chain`), model files (`model`) and what a model is held to before it
 //! runs (`check`: Theorem 1's report, the delay-aware check of the sampled loop, the
 //! loops it models, and capping a model to that check), the Mini45 (`sensor`), the
-//! FANUC link (`stream_motion`) and the insertion controller (`controller`). The command line (`src/cli/`) sits above it.
+//! FANUC link (`stream_motion`) and the insertion controller (`controller`), whose cell
+//! file is checked as the virtual cell's is (`config_file`). The command line (`src/cli/`) sits above it.
 #![deny(missing_docs)]
 
 pub mod chain;
 pub mod check;
+pub mod config_file;
 pub mod controller;
 pub mod hdd;
 pub mod identify;

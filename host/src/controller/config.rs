@@ -18,6 +18,7 @@ use super::realtime::RealtimeSettings;
 use super::search::SearchSettings;
 use super::supervisor::{StartPose, SupervisorLimits};
 use crate::check::report::StabilitySettings;
+use crate::config_file::{self, Checks, ConfigFileError};
 use crate::stream_motion::ClientConfig;
 use crate::stream_motion::rules::BUFFER_CAPACITY;
 
@@ -331,38 +332,6 @@ pub struct StabilityConfig {
     pub preload_tolerance: f64,
 }
 
-/// Why a strict TOML file (`pegctl run`'s configuration, the virtual cell's file)
-/// cannot be used.
-#[derive(Debug, thiserror::Error)]
-pub enum ConfigFileError {
-    /// The file could not be read.
-    #[error("{path}: {source}")]
-    Read {
-        /// The file's path.
-        path: String,
-        /// The read error.
-        source: std::io::Error,
-    },
-    /// Not TOML, a key missing or unknown, or a value of the wrong type: toml's message
-    /// names the key and shows the line.
-    #[error("{path}: {message}")]
-    Parse {
-        /// The file's path, or the name the text was parsed under.
-        path: String,
-        /// toml's message.
-        message: String,
-    },
-    /// Values that parse but cannot be used, each as `table.key: problem` (with the
-    /// line where the file can say it).
-    #[error("{path}: {}", problems.join("; "))]
-    Invalid {
-        /// The file's path, or the name the text was parsed under.
-        path: String,
-        /// Each problem.
-        problems: Vec<String>,
-    },
-}
-
 /// A pose in FANUC units to an isometry (m, rad).
 pub fn pose_from_mm_deg(p: &PoseMmDeg) -> Isometry3<f64> {
     let rotation =
@@ -377,55 +346,11 @@ pub fn pose_from_mm_deg(p: &PoseMmDeg) -> Isometry3<f64> {
 /// `Duration`s, which a value like `1e300` would overflow (a panic, found by fuzzing).
 const MAX_PERIOD_MS: f64 = 60_000.0;
 
-/// Collects `table.key: problem` lines.
-#[derive(Default)]
-struct Checks(Vec<String>);
-
-impl Checks {
-    fn finite(&mut self, key: &str, x: f64) -> bool {
-        if x.is_finite() {
-            true
-        } else {
-            self.0
-                .push(format!("{key}: must be a finite number, got {x}"));
-            false
-        }
-    }
-    fn positive(&mut self, key: &str, x: f64) {
-        if self.finite(key, x) && x <= 0.0 {
-            self.0.push(format!("{key}: must be positive, got {x}"));
-        }
-    }
-    fn non_negative(&mut self, key: &str, x: f64) {
-        if self.finite(key, x) && x < 0.0 {
-            self.0.push(format!("{key}: must not be negative, got {x}"));
-        }
-    }
-    fn at_most(&mut self, key: &str, x: f64, max: f64) {
-        if x > max {
-            self.0
-                .push(format!("{key}: must be at most {max}, got {x}"));
-        }
-    }
-    fn all_finite(&mut self, key: &str, xs: &[f64]) {
-        if let Some(x) = xs.iter().find(|x| !x.is_finite()) {
-            self.0
-                .push(format!("{key}: must be finite numbers, got {x}"));
-        }
-    }
-    fn fail(&mut self, key: &str, problem: impl std::fmt::Display) {
-        self.0.push(format!("{key}: {problem}"));
-    }
-}
-
 impl RunConfig {
     /// Reads and checks a configuration file; relative paths in it (model, bias file,
     /// log directory) are taken from the file's own directory.
     pub fn load(path: &Path) -> Result<Self, ConfigFileError> {
-        let text = std::fs::read_to_string(path).map_err(|source| ConfigFileError::Read {
-            path: path.display().to_string(),
-            source,
-        })?;
+        let text = config_file::read(path)?;
         let base = path.parent().unwrap_or(Path::new(""));
         Self::parse(&text, base, &path.display().to_string())
     }
@@ -433,17 +358,8 @@ impl RunConfig {
     /// Parses and checks configuration text; `base` resolves relative paths, `name`
     /// labels errors.
     pub fn parse(text: &str, base: &Path, name: &str) -> Result<Self, ConfigFileError> {
-        let mut config: RunConfig = toml::from_str(text).map_err(|e| ConfigFileError::Parse {
-            path: name.to_string(),
-            message: e.to_string().trim_end().to_string(),
-        })?;
-        let problems = config.problems();
-        if !problems.is_empty() {
-            return Err(ConfigFileError::Invalid {
-                path: name.to_string(),
-                problems,
-            });
-        }
+        let mut config: RunConfig = config_file::parse(text, name)?;
+        config.problems().finish(name)?;
         let resolve = |p: &mut PathBuf| {
             if p.is_relative() {
                 *p = base.join(&*p);
@@ -458,7 +374,7 @@ impl RunConfig {
     }
 
     /// Every value that parses but cannot be used.
-    fn problems(&self) -> Vec<String> {
+    fn problems(&self) -> Checks {
         let mut c = Checks::default();
         let r = &self.robot;
         c.positive("robot.cycle_ms", r.cycle_ms);
@@ -519,23 +435,23 @@ impl RunConfig {
                 Some(x) if t.start_pose_mm_deg.is_none() => {
                     c.fail(key, format!("{x} given without task.start_pose_mm_deg"))
                 }
-                Some(x) => c.positive(key, x),
+                Some(x) => {
+                    c.positive(key, x);
+                }
                 None => {}
             }
         }
         c.positive("feed.speed_mm_s", self.feed.speed_mm_s);
         c.positive("feed.stop_force_n", self.feed.stop_force_n);
         let l = &self.limits;
-        for (key, x) in [
+        c.all_positive([
             ("limits.linear_speed_mm_s", l.linear_speed_mm_s),
             ("limits.angular_speed_deg_s", l.angular_speed_deg_s),
             ("limits.linear_accel_mm_s2", l.linear_accel_mm_s2),
             ("limits.angular_accel_deg_s2", l.angular_accel_deg_s2),
             ("limits.linear_jerk_mm_s3", l.linear_jerk_mm_s3),
             ("limits.angular_jerk_deg_s3", l.angular_jerk_deg_s3),
-        ] {
-            c.positive(key, x);
-        }
+        ]);
         let v = &self.supervisor;
         c.positive("supervisor.max_force_n", v.max_force_n);
         c.positive("supervisor.max_torque_nm", v.max_torque_nm);
@@ -571,7 +487,7 @@ impl RunConfig {
             c.positive("schedule.deep_speed_mm_s", sc.deep_speed_mm_s);
         }
         if let Some(se) = &self.search {
-            for (key, x) in [
+            c.all_positive([
                 ("search.max_depth_mm", se.max_depth_mm),
                 ("search.stall_force_n", se.stall_force_n),
                 ("search.flat_force_n", se.flat_force_n),
@@ -582,9 +498,7 @@ impl RunConfig {
                 ("search.speed_mm_s", se.speed_mm_s),
                 ("search.max_radius_mm", se.max_radius_mm),
                 ("search.drop_mm", se.drop_mm),
-            ] {
-                c.positive(key, x);
-            }
+            ]);
         }
         if let Some(rt) = &self.realtime
             && !(0..=98).contains(&rt.priority)
@@ -596,16 +510,14 @@ impl RunConfig {
         }
         if let Some(id) = &self.identify {
             c.all_finite("identify.press_offset_mm", &id.press_offset_mm);
-            for (key, x) in [
+            c.all_positive([
                 ("identify.press_from_mm", id.press_from_mm),
                 ("identify.press_speed_mm_s", id.press_speed_mm_s),
                 ("identify.max_overtravel_mm", id.max_overtravel_mm),
                 ("identify.force_limit_n", id.force_limit_n),
                 ("identify.step_force_n", id.step_force_n),
                 ("identify.dwell_s", id.dwell_s),
-            ] {
-                c.positive(key, x);
-            }
+            ]);
             if id.press_from_mm > self.task.approach_mm {
                 c.fail(
                     "identify.press_from_mm",
@@ -640,7 +552,7 @@ impl RunConfig {
             c.positive("stability.ki", st.ki);
             c.non_negative("stability.preload_tolerance", st.preload_tolerance);
         }
-        c.0
+        c
     }
 
     /// The robot cycle.

@@ -12,7 +12,7 @@
 use std::path::Path;
 use std::time::Duration;
 
-use host::controller::config::ConfigFileError;
+use host::config_file::{self, Checks, ConfigFileError};
 use serde::Deserialize;
 
 use crate::cell::misalignment::MisalignmentDraw;
@@ -88,32 +88,14 @@ impl VirtualCell {
 
     /// Reads and checks a cell file.
     pub fn load(path: &Path) -> Result<Self, ConfigFileError> {
-        let text = std::fs::read_to_string(path).map_err(|source| ConfigFileError::Read {
-            path: path.display().to_string(),
-            source,
-        })?;
+        let text = config_file::read(path)?;
         Self::parse(&text, &path.display().to_string())
     }
 
     /// Parses and checks cell-file text; `name` labels errors.
     pub fn parse(text: &str, name: &str) -> Result<Self, ConfigFileError> {
-        let file: CellFile = toml::from_str(text).map_err(|e| ConfigFileError::Parse {
-            path: name.to_string(),
-            message: e.to_string().trim_end().to_string(),
-        })?;
-        let problems = file.problems();
-        if !problems.is_empty() {
-            return Err(ConfigFileError::Invalid {
-                path: name.to_string(),
-                problems: problems
-                    .into_iter()
-                    .map(|(key, problem)| match line_of(text, &key) {
-                        Some(line) => format!("{key} (line {line}): {problem}"),
-                        None => format!("{key}: {problem}"),
-                    })
-                    .collect(),
-            });
-        }
+        let file: CellFile = config_file::parse(text, name)?;
+        file.problems().finish_with_lines(name, text)?;
         Ok(file.to_cell())
     }
 }
@@ -278,52 +260,9 @@ const MAX_LATENCY_MS: f64 = 1_000.0;
 /// The largest tilt bound accepted, deg.
 const MAX_TILT_DEG: f64 = 45.0;
 
-/// Collects `(table.key, problem)`.
-#[derive(Default)]
-struct Checks(Vec<(String, String)>);
-
-impl Checks {
-    fn fail(&mut self, key: &str, problem: impl std::fmt::Display) {
-        self.0.push((key.to_string(), problem.to_string()));
-    }
-    fn finite(&mut self, key: &str, x: f64) -> bool {
-        if x.is_finite() {
-            true
-        } else {
-            self.fail(key, format!("must be a finite number, got {x}"));
-            false
-        }
-    }
-    fn positive(&mut self, key: &str, x: f64) -> bool {
-        if !self.finite(key, x) {
-            return false;
-        }
-        if x <= 0.0 {
-            self.fail(key, format!("must be positive, got {x}"));
-            return false;
-        }
-        true
-    }
-    fn non_negative(&mut self, key: &str, x: f64) -> bool {
-        if !self.finite(key, x) {
-            return false;
-        }
-        if x < 0.0 {
-            self.fail(key, format!("must not be negative, got {x}"));
-            return false;
-        }
-        true
-    }
-    fn at_most(&mut self, key: &str, x: f64, max: f64, why: &str) {
-        if x > max {
-            self.fail(key, format!("must be at most {max} ({why}), got {x}"));
-        }
-    }
-}
-
 impl CellFile {
     /// Every value that parses but cannot be used, as `(table.key, problem)`.
-    fn problems(&self) -> Vec<(String, String)> {
+    fn problems(&self) -> Checks {
         let mut c = Checks::default();
         let r = &self.robot;
         match (r.profile, r.cycle_ms) {
@@ -442,7 +381,7 @@ impl CellFile {
         c.non_negative("mount.damping_ratio", m.damping_ratio);
         let s = &self.servo;
         if c.non_negative("servo.latency_ms", s.latency_ms) {
-            c.at_most(
+            c.at_most_because(
                 "servo.latency_ms",
                 s.latency_ms,
                 MAX_LATENCY_MS,
@@ -473,7 +412,7 @@ impl CellFile {
         ] {
             let offset = format!("misalignment.{name}.offset_mm");
             if c.non_negative(&offset, b.offset_mm) && hole {
-                c.at_most(
+                c.at_most_because(
                     &offset,
                     b.offset_mm,
                     g.hole_diameter_mm,
@@ -482,7 +421,7 @@ impl CellFile {
             }
             let tilt = format!("misalignment.{name}.tilt_deg");
             if c.non_negative(&tilt, b.tilt_deg) {
-                c.at_most(
+                c.at_most_because(
                     &tilt,
                     b.tilt_deg,
                     MAX_TILT_DEG,
@@ -490,7 +429,7 @@ impl CellFile {
                 );
             }
         }
-        c.0
+        c
     }
 
     /// The checked file in SI (mm and µs divided, so a default written in mm gives the
@@ -567,40 +506,5 @@ impl CellFile {
             },
             conditions,
         }
-    }
-}
-
-/// The 1-based line of `table.key` (or `table.key.field`, an inline table's field, which
-/// is reported at its key) in `text`: the first `key =` after the `[table]` header.
-fn line_of(text: &str, path: &str) -> Option<usize> {
-    let mut parts = path.split('.');
-    let (table, key) = (parts.next()?, parts.next()?);
-    let mut inside = false;
-    for (n, line) in text.lines().enumerate() {
-        let line = line.trim_start();
-        if let Some(rest) = line.strip_prefix('[') {
-            inside = rest.split(']').next().map(str::trim) == Some(table);
-        } else if inside
-            && line
-                .strip_prefix(key)
-                .is_some_and(|rest| rest.trim_start().starts_with('='))
-        {
-            return Some(n + 1);
-        }
-    }
-    None
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn line_of_finds_keys_in_their_table() {
-        let text = "[a]\nx = 1\n[b]\nxx = 2\nx = 3\nc = { y = 1 }\n";
-        assert_eq!(line_of(text, "a.x"), Some(2));
-        assert_eq!(line_of(text, "b.x"), Some(5));
-        assert_eq!(line_of(text, "b.c.y"), Some(6));
-        assert_eq!(line_of(text, "c.x"), None);
     }
 }

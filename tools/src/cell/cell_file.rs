@@ -1,8 +1,8 @@
 //! The virtual cell in a file (`pegctl demo --cell FILE`): every parameter of the
 //! physics, the robot profile and Table I's misalignment draws, in TOML, in the units a
 //! drawing or a datasheet gives (mm, µm, ms, deg, N/m, N·m/rad), each unit in the key's
-//! name. As strict as `pegctl run`'s file (`host::controller::config`): every table and
-//! key is required, unknown keys are refused, toml's own errors name the key and show
+//! name. As strict as `pegctl run`'s file, and checked by the same code
+//! (`host::config_file`): every table and key is required, unknown keys are refused, toml's own errors name the key and show
 //! the line, and every value is checked before anything runs, each problem as
 //! `table.key (line n): problem`. The defaults ship as `tools/cells/paper.toml`,
 //! `tools/cells/j519.toml` and `tools/cells/stiff.toml` ([`SHIPPED`]), compiled in, so

@@ -374,7 +374,14 @@ fn sync_csv(path: &Path) {
     .expect("writes");
 }
 
-fn record_args<'a>(dir: &'a str, trial: &'a str, poses: &'a str, hdd: &'a str) -> Vec<&'a str> {
+/// `pegctl record` on an HDD stream and a pose file with its sync events.
+fn record_args<'a>(
+    dir: &'a str,
+    trial: &'a str,
+    poses: &'a str,
+    hdd: &'a str,
+    sync: &'a str,
+) -> Vec<&'a str> {
     vec![
         "record",
         "--file",
@@ -389,6 +396,8 @@ fn record_args<'a>(dir: &'a str, trial: &'a str, poses: &'a str, hdd: &'a str) -
         "0.085",
         "--marker-to-tip",
         "0,0,-0.15,1,0,0,0",
+        "--sync",
+        sync,
     ]
 }
 
@@ -405,8 +414,16 @@ fn pegctl_record_writes_one_log_per_trial_and_export_writes_csv_and_mcap() {
     pose_csv(Path::new(&poses), 1900, false);
     sync_csv(Path::new(&sync));
     let logs = s(dir.join("demos"));
-    let mut args = record_args(&logs, "trial-a", &poses, &hdd);
-    args.extend(["--sync", &sync]);
+    // A pose file without sync events: refused before a log exists (its poses arrive
+    // all at once, so their receive times cannot fit the clocks).
+    let mut no_sync = record_args(&logs, "trial-a", &poses, &hdd, &sync);
+    no_sync.truncate(no_sync.len() - 2);
+    let (code, out, err) = pegctl(&no_sync);
+    assert_eq!(code, 2, "{out}{err}");
+    assert!(err.contains("give --sync"), "{err}");
+    assert!(!dir.join("demos/trial-a.log").exists());
+
+    let args = record_args(&logs, "trial-a", &poses, &hdd, &sync);
     let (code, out, err) = pegctl(&args);
     assert_eq!(code, 0, "{out}{err}");
     let log_path = dir.join("demos/trial-a.log");
@@ -435,7 +452,7 @@ fn pegctl_record_writes_one_log_per_trial_and_export_writes_csv_and_mcap() {
 
     // A bad pose line: kept as a record, exit status 4.
     pose_csv(Path::new(&poses), 50, true);
-    let (code, out, err) = pegctl(&record_args(&logs, "trial-b", &poses, &hdd));
+    let (code, out, err) = pegctl(&record_args(&logs, "trial-b", &poses, &hdd, &sync));
     assert_eq!(code, 4, "{out}{err}");
     let b = read_log(&dir.join("demos/trial-b.log")).expect("reads");
     assert!(b.records.iter().any(
@@ -447,7 +464,7 @@ fn pegctl_record_writes_one_log_per_trial_and_export_writes_csv_and_mcap() {
 
     // A pose stream with no pose in it: the log is written, exit status 4.
     std::fs::write(&poses, "t,x,y,z,qw,qx,qy,qz\n").expect("writes");
-    let (code, out, err) = pegctl(&record_args(&logs, "trial-no-poses", &poses, &hdd));
+    let (code, out, err) = pegctl(&record_args(&logs, "trial-no-poses", &poses, &hdd, &sync));
     assert_eq!(code, 4, "{out}{err}");
     assert!(err.contains("no pose arrived"), "{err}");
     let empty = read_log(&dir.join("demos/trial-no-poses.log")).expect("reads");
@@ -489,6 +506,7 @@ fn pegctl_record_writes_one_log_per_trial_and_export_writes_csv_and_mcap() {
         "trial-c",
         &s(csv.join("poses.csv")),
         &hdd,
+        &sync,
     ));
     assert_eq!(code, 0, "{out}{err}");
 
@@ -519,6 +537,8 @@ fn pegctl_record_killed_mid_trial_leaves_a_readable_log() {
     let dir = temp_dir("kill");
     let poses = dir.join("p.csv");
     pose_csv(&poses, 100, false);
+    let sync = dir.join("s.csv");
+    sync_csv(&sync);
     let hdd = dir.join("hdd.bin");
     hdd_file(&hdd, 3000);
     let stream = std::fs::read(&hdd).expect("reads");
@@ -529,6 +549,7 @@ fn pegctl_record_killed_mid_trial_leaves_a_readable_log() {
             "killed",
             &poses.to_string_lossy(),
             "-",
+            &sync.to_string_lossy(),
         ))
         .stdin(Stdio::piped())
         .stdout(Stdio::null())

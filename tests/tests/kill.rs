@@ -116,6 +116,9 @@ fn pegctl_record_killed_at_random_points_loses_at_most_the_frame_being_written()
         text += &format!("{},0,0,0.1,1,0,0,0\n", f64::from(i) / 960.0);
     }
     std::fs::write(&poses, text).expect("writes");
+    // The poses come from a file: the clocks are tied by sync events.
+    let sync = dir.join("s.csv");
+    std::fs::write(&sync, "mocap_time,sensor_time\n0.0,1.0\n1.0,2.0\n").expect("writes");
     let (stream, ends) = hdd_stream(40_000);
     let stream = std::sync::Arc::new(stream);
     let mut rng = StdRng::seed_from_u64(SEED);
@@ -127,6 +130,8 @@ fn pegctl_record_killed_at_random_points_loses_at_most_the_frame_being_written()
         let mut child = Command::new(bin)
             .args(["record", "--file", "-", "--poses"])
             .arg(&poses)
+            .arg("--sync")
+            .arg(&sync)
             .args(["--trial", &trial, "--dir"])
             .arg(&dir)
             .args([

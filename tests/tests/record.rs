@@ -24,6 +24,9 @@ fn pegctl_record_logs_every_slot_from_the_virtual_hdd_on_a_pty() {
         text += &format!("{},0,0,0.1,1,0,0,0\n", f64::from(i) / 960.0);
     }
     std::fs::write(&poses, text).expect("writes");
+    // The poses come from a file: the clocks are tied by sync events.
+    let sync = dir.join("sync.csv");
+    std::fs::write(&sync, "mocap_time,sensor_time\n0.0,1.0\n1.0,2.0\n").expect("writes");
 
     let pty = Pty::open().expect("openpty");
     let mut master = pty.master.try_clone().expect("dup master");
@@ -44,7 +47,7 @@ fn pegctl_record_logs_every_slot_from_the_virtual_hdd_on_a_pty() {
         },
         slots: Some(SLOTS),
         poses: PoseSource::Csv(poses),
-        sync: None,
+        sync: Some(sync),
         trial: "pty".into(),
         dir: dir.clone(),
         tip_below_sensor: 0.085,

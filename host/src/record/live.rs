@@ -124,6 +124,12 @@ pub enum RecordError {
     /// The residual limit is not a positive length.
     #[error("--max-marker-rms {0}: give a positive length (m)")]
     MarkerRms(f64),
+    /// Poses from a file and no sync events: nothing ties the two clocks together.
+    #[error(
+        "{}: a pose file is read all at once, so when its poses arrive says nothing of when they were taken: give --sync (events both clocks saw), or stream the poses live (a FIFO or -)",
+        .0.display()
+    )]
+    NoClock(PathBuf),
     /// The sync file is unreadable or malformed.
     #[error("{}: {reason}", path.display())]
     Sync {
@@ -395,6 +401,13 @@ fn check(options: &RecordOptions) -> Result<(), RecordError> {
         && !path.exists()
     {
         return Err(RecordError::NoPoseStream(path.clone()));
+    }
+    // A file's poses arrive all at once: their receive times cannot fit the clocks.
+    if options.sync.is_none()
+        && let PoseSource::Csv(path) | PoseSource::C3d { path, .. } = &options.poses
+        && path.is_file()
+    {
+        return Err(RecordError::NoClock(path.clone()));
     }
     Ok(())
 }

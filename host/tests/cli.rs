@@ -81,3 +81,32 @@ fn identify_needs_its_table_and_names_what_is_missing() {
     assert!(err.contains("no-such-can"), "{err}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// Output into a closed pipe (`pegctl model report m.json | head`) ends a report
+/// quietly, by SIGPIPE as for any Unix tool, never by a panic.
+#[test]
+fn a_report_into_a_closed_pipe_ends_quietly() {
+    use std::os::unix::process::ExitStatusExt;
+    use std::process::{Command, Stdio};
+    let dir = std::env::temp_dir().join(format!("pegctl-pipe-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let model = dir.join("model.json");
+    let (code, _, err) = pegctl(&["model", "synth", "--out", model.to_str().unwrap()]);
+    assert_eq!(code, 0, "{err}");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_pegctl"))
+        .args(["model", "report", model.to_str().unwrap()])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    drop(child.stdout.take()); // the reader is gone before the report is written
+    let out = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!err.contains("panicked"), "{err}");
+    assert_eq!(
+        out.status.signal(),
+        Some(libc::SIGPIPE),
+        "{:?}: {err}",
+        out.status
+    );
+}

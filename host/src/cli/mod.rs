@@ -88,6 +88,15 @@ enum Command {
     },
 }
 
+impl Cli {
+    /// Whether the command moves the robot (`run`, `identify`). Those keep SIGPIPE
+    /// ignored: a closed output fails their writes with an error the controller
+    /// handles, and the robot is stopped by the controller, never by a signal.
+    pub fn moves_robot(&self) -> bool {
+        matches!(self.command, Command::Run { .. } | Command::Identify { .. })
+    }
+}
+
 /// Runs the command.
 pub fn run(cli: Cli) -> CliResult {
     match cli.command {

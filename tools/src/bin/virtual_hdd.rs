@@ -209,3 +209,28 @@ fn main() -> ExitCode {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The replayed load is the recording's straight-line interpolation at the
+    /// sensor's time, held at both ends.
+    #[test]
+    fn the_replay_interpolates_the_recording_and_holds_its_ends() {
+        let mut replay = Replay {
+            times_us: vec![1_000.0, 2_000.0, 4_000.0],
+            wrenches: vec![[0.0; 6], [10.0, -1.0, 0.0, 0.0, 0.0, 2.0], [30.0; 6]],
+        };
+        let at = |r: &mut Replay, t: u64| r.wrench(t);
+        assert_eq!(at(&mut replay, 0), [0.0; 6]);
+        assert_eq!(at(&mut replay, 1_000), [0.0; 6]);
+        assert_eq!(at(&mut replay, 1_500)[0], 5.0);
+        assert_eq!(at(&mut replay, 1_500)[1], -0.5);
+        assert_eq!(at(&mut replay, 2_000)[5], 2.0);
+        assert_eq!(at(&mut replay, 3_000)[0], 20.0);
+        assert_eq!(at(&mut replay, 3_000)[1], 14.5);
+        assert_eq!(at(&mut replay, 4_000), [30.0; 6]);
+        assert_eq!(at(&mut replay, 9_000), [30.0; 6]);
+    }
+}

@@ -168,7 +168,7 @@ fn the_model_is_fitted_to_what_the_logs_hold_and_nothing_else() {
             &Expert::default(),
             &Variability::default(),
             &rig,
-            20e-3,
+            tools::experiment::teach::DEMONSTRATION_DEPTH,
             tools::experiment::teach::LONGEST_DEMONSTRATION,
             seed,
         )

@@ -15,7 +15,8 @@ use nalgebra::{Isometry3, UnitQuaternion};
 use tools::cell::physics::geometry::Geometry;
 use tools::devices::virtual_hdd::{Pty, ServeLimits, VirtualHdd, serve};
 use tools::devices::virtual_mini45::{LoadSource, Mini45Config, VirtualMini45};
-use tools::experiment::demonstrator::{Expert, Rig, RigRecording, Variability, demonstrate};
+use tools::experiment::demonstrator::{Expert, Rig, RigRecording, Variability};
+use tools::experiment::teach;
 
 #[derive(Parser)]
 #[command(
@@ -117,15 +118,8 @@ fn demonstration(
         marker_in_tip: marker_in_tip.unwrap_or(default.marker_in_tip),
         ..default
     };
-    let run = demonstrate(
-        &Expert::default(),
-        &Variability::default(),
-        &rig,
-        20e-3,
-        tools::experiment::teach::LONGEST_DEMONSTRATION,
-        seed,
-    )
-    .map_err(|e| format!("demonstration {seed}: {e}"))?;
+    let run = teach::demonstration(&Expert::default(), &Variability::default(), &rig, seed)
+        .map_err(|e| format!("demonstration {seed}: {e}"))?;
     let recording: &RigRecording = &run.recording;
     std::fs::create_dir_all(dir)?;
     let mut poses = String::from("t,x,y,z,qw,qx,qy,qz\n");

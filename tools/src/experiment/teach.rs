@@ -14,6 +14,7 @@ use std::path::{Path, PathBuf};
 
 use host::chain::{Components, LearnOptions, TimeBase, contact_samples, learn, prepare};
 use host::check::report::{self, StabilitySettings};
+use host::learn::align::AlignError;
 use host::learn::eval::Errors;
 use host::learn::gmm::FitOptions;
 use host::learn::intent::{self, HandCompliance};
@@ -205,6 +206,27 @@ impl Taught {
 /// times and pushed again has given it that long.
 pub const LONGEST_DEMONSTRATION: f64 = 15.0;
 
+/// How deep a demonstration goes before the person stops, m: the paper's 20 mm.
+pub const DEMONSTRATION_DEPTH: f64 = 20e-3;
+
+/// One of the taught demonstrations, `seed`, by `expert` varying as `variability` on
+/// `rig`: to [`DEMONSTRATION_DEPTH`] or for [`LONGEST_DEMONSTRATION`].
+pub fn demonstration(
+    expert: &Expert,
+    variability: &Variability,
+    rig: &Rig,
+    seed: u64,
+) -> Result<Demonstration, AlignError> {
+    demonstrate(
+        expert,
+        variability,
+        rig,
+        DEMONSTRATION_DEPTH,
+        LONGEST_DEMONSTRATION,
+        seed,
+    )
+}
+
 /// The K values the curve tries.
 pub const K_CURVE: [usize; 7] = [1, 2, 4, 6, 8, 12, 15];
 
@@ -220,16 +242,9 @@ pub fn demonstrations(
     let count = (seeds.end.saturating_sub(start)) as usize;
     let runs = host::parallel::parallel_map(count, 2, |k| {
         let seed = start + k as u64;
-        demonstrate(
-            expert,
-            variability,
-            &rig,
-            20e-3,
-            LONGEST_DEMONSTRATION,
-            seed,
-        )
-        .ok()
-        .map(|d| (seed, d))
+        demonstration(expert, variability, &rig, seed)
+            .ok()
+            .map(|d| (seed, d))
     })?;
     Ok(runs.into_iter().flatten().collect())
 }
